@@ -73,16 +73,20 @@ def main() -> int:
                     "speed_within_10pct": [round(r["tracking"]["within_10_percent"], 3) for r in runs],
                     "median_speed_error": max(r["tracking"]["median_speed_error"] for r in runs),
                     "worst_mean_speed_error": max(r["tracking"]["worst_mean_speed_error"] for r in runs),
+                    "tracks_within_10pct": sum(r["tracking"]["tracks_within_10_percent"] for r in runs),
+                    "tracks_with_speed": sum(r["tracking"]["tracks_with_speed"] for r in runs),
+                    "swapped_samples": sum(r["tracking"]["swapped_samples"] for r in runs),
                 }
                 rows.append(row)
                 print(f"{name} {mode}: P {precision:.3f} R {recall:.3f} FP/100 {row['fp_per_100_scans']:.2f}",
                       file=sys.stderr)
-    print("| scenario | mode | P | R | worst-seed P | worst-seed R | FP/100 scans | id switches | median speed err | worst track mean-speed err | ms/cycle |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| scenario | mode | P | R | worst-seed P | worst-seed R | FP/100 scans | id switches | median speed err | worst track mean-speed err | tracks within 10 % | ms/cycle |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['scenario']} | {r['mode']} | {r['precision']:.3f} | {r['recall']:.3f} | "
               f"{r['worst_seed_precision']:.3f} | {r['worst_seed_recall']:.3f} | {r['fp_per_100_scans']:.2f} | "
-              f"{r['id_switches']} | {r['median_speed_error']:.3f} | {r['worst_mean_speed_error']:.3f} | {r['ms_per_cycle']:.3f} |")
+              f"{r['id_switches']} | {r['median_speed_error']:.3f} | {r['worst_mean_speed_error']:.3f} | "
+              f"{r['tracks_within_10pct']}/{r['tracks_with_speed']} | {r['ms_per_cycle']:.3f} |")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0

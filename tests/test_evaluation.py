@@ -556,3 +556,32 @@ def test_score_properties(scans: list[list[dict]], data: st.DataObject) -> None:
         sum(getattr(r, name) for r in s.per_scan) for name in ("tp", "fp", "fn", "ignored")
     )
     assert s.fp_per_100_scans == pytest.approx(100.0 * s.fp / len(states))
+
+
+# --- tracking figures ---------------------------------------------------------------------------
+
+
+def test_tracking_score_judges_each_track_against_the_walker_it_follows(tmp_path: Path) -> None:
+    from dynslam.evaluation import tracking_score
+
+    # Two walkers at 1.0 m/s, 3 m apart. Track 1 follows walker 0 with speed 1.05 (5 % off) and
+    # takes walker 1 for one scan (a swap); track 2 follows walker 1 at 1.3 m/s (30 % off).
+    scans = [[mover(0, 1.0 + 0.1 * k, 0.0), mover(1, 1.0 + 0.1 * k, 3.0)] for k in range(8)]
+    detections = []
+    for k in range(8):
+        detections.append(det(k, 1.0 + 0.1 * k, 0.0, track=1, velocity=[1.05, 0.0]))
+        swapped = k == 5
+        detections.append(det(k, 1.0 + 0.1 * k, 3.0, track=1 if swapped else 2,
+                              velocity=[1.05 if swapped else 1.3, 0.0]))
+    truth_path = write_truth(tmp_path, truth_dict(scans))
+    truth = load_truth(truth_path)
+    loaded = [Detection(scan=d["scan"], stamp=d["stamp"], center=tuple(d["center"]),
+                        bbox=tuple(d["bbox"]), points=d["points"], track=d["track"],
+                        velocity=tuple(d["velocity"])) for d in detections]
+    t = tracking_score(loaded, truth, score(loaded, truth))
+    assert t.tracks_with_speed == 2
+    assert t.tracks_within_10_percent == 1
+    assert t.worst_mean_speed_error == pytest.approx(0.3)
+    # Walker 1: track 2, then 1 at scan 5, then 2 again; judged scans are 2..7.
+    assert t.id_switches == 2
+    assert t.swapped_samples == 1

@@ -75,6 +75,14 @@ class Simulator:
     def step(self) -> SimScan: ...
     def set_pose(self, pose: list[float]) -> None: ...
     def command(self, vx: float, vy: float, omega: float, dt: float) -> tuple[float, float, float]: ...
+    def static_bounds(self) -> tuple[float, float, float, float] | None:
+        """(x_min, y_min, x_max, y_max) of the static world, or None for an empty world."""
+    def static_clearance(
+        self, origin: tuple[float, float], width: int, height: int, resolution: float
+    ) -> npt.NDArray[np.float32]:
+        """Distance from each cell centre to the nearest static obstacle, shape (height, width)."""
+    def mover_kinds(self) -> list[str]:
+        """Kind of each mover ("person" or "cart"), by id."""
 
 def default_detector_config() -> str:
     """The Rust core's default detector configuration as JSON."""
@@ -98,7 +106,7 @@ class Detector:
     def moving_beams(self) -> npt.NDArray[np.int64]:
         """Beams of the last scan with evidence of motion, before clustering (for maps)."""
     def tracks(self) -> list[dict[str, Any]]:
-        """Live tracks: id, confirmed, position, velocity, speed, speed_kmh, hits."""
+        """Live tracks: id, confirmed, velocity_known, position, velocity, speed, speed_kmh, hits."""
     def predictions(self, horizon: float, step: float) -> list[tuple[int, npt.NDArray[np.float64]]]:
         """Predicted positions of confirmed tracks every ``step`` s up to ``horizon`` s."""
 

@@ -53,6 +53,9 @@ class TrackerConfig:
     tentative_max_coast: float = 0.3
     #: Prior standard deviation of a new track's velocity (m/s).
     initial_velocity_std: float = 1.5
+    #: Seconds a confirmed track's hits must span before its velocity is reported (the filter's
+    #: settling time at 10 Hz).
+    velocity_settle: float = 0.6
 
 
 @dataclass

@@ -623,9 +623,16 @@ class TrackingScore:
     median_speed_error: float
     #: Share of those samples within 10 % of the true speed.
     within_10_percent: float
-    #: Per (mover, track): relative error of the track's mean speed against the mover's mean
-    #: true speed over the same scans (the paper's "average speed"), the worst of them.
+    #: Per track: relative error of its mean speed against the mean true speed, over the same
+    #: scans, of the walker it follows (the mover it was matched to most often): the paper's
+    #: "average speed". The worst of them.
     worst_mean_speed_error: float
+    #: Tracks whose mean speed is within 10 % of their walker's, and tracks with a speed at all.
+    tracks_within_10_percent: int
+    tracks_with_speed: int
+    #: Speed samples left out of the per-track figures because the track was then matched to a
+    #: mover other than the one it follows: an id swap, which ``id_switches`` counts.
+    swapped_samples: int
 
     def to_dict(self) -> dict[str, Any]:
         """The score as plain data."""
@@ -666,11 +673,23 @@ def tracking_score(
                     per_pair.setdefault((mover_id, detection.track), []).append((estimate, true_speed))
     errors.sort()
     median = errors[len(errors) // 2] if errors else 0.0
+    followed: dict[int, int] = {}
+    for (mover_id, track), samples in per_pair.items():
+        best = followed.get(track)
+        if best is None or len(samples) > len(per_pair[(best, track)]):
+            followed[track] = mover_id
     worst = 0.0
-    for samples in per_pair.values():
+    within = 0
+    swapped = 0
+    for (mover_id, track), samples in per_pair.items():
+        if followed[track] != mover_id:
+            swapped += len(samples)
+            continue
         est = sum(e for e, _ in samples) / len(samples)
         true = sum(t for _, t in samples) / len(samples)
-        worst = max(worst, abs(est - true) / true)
+        error = abs(est - true) / true
+        worst = max(worst, error)
+        within += error <= 0.1
     return TrackingScore(
         id_switches=switches,
         movers_matched=len(last_track),
@@ -678,4 +697,7 @@ def tracking_score(
         median_speed_error=median,
         within_10_percent=sum(1 for e in errors if e <= 0.1) / len(errors) if errors else 1.0,
         worst_mean_speed_error=worst,
+        tracks_within_10_percent=within,
+        tracks_with_speed=len(followed),
+        swapped_samples=swapped,
     )

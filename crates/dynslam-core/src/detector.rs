@@ -225,7 +225,7 @@ pub struct DynamicObject {
     pub track: Option<u64>,
     /// Whether that track is confirmed.
     pub confirmed: bool,
-    /// The track's velocity (m/s), once the track is confirmed.
+    /// The track's velocity (m/s), once it is known ([`crate::tracking::Track::velocity_known`]).
     pub velocity: Option<Vector2<f64>>,
 }
 
@@ -320,7 +320,7 @@ impl Detector {
                     points,
                     track: Some(id.0),
                     confirmed: track.is_some_and(|t| t.confirmed()),
-                    velocity: track.filter(|t| t.confirmed()).map(|t| t.velocity()),
+                    velocity: track.filter(|t| t.velocity_known()).map(|t| t.velocity()),
                 }
             })
             .collect();

@@ -128,6 +128,14 @@ pub struct TrackerConfig {
     /// Standard deviation of a new track's velocity on each axis, in m/s. Default 1.5: people
     /// walk at up to 1.8 m/s, carts reach 3 m/s.
     pub initial_velocity_std: f64,
+    /// Seconds of hits, from a track's birth to its latest hit, before its velocity is reported
+    /// ([`Track::velocity_known`]). Default 0.6: the time the filter takes to settle at 10 Hz
+    /// with the default noise. A track is confirmed after 0.2 s, when its velocity rests on three
+    /// centres that jitter by 8 cm; the filter's standard deviation on each axis is then
+    /// 0.48 m/s, 0.28 after 0.4 s and 0.25 (its steady state, within 2 %) after 0.6 s. In
+    /// simulation, reporting from confirmation on, the mean speed of walkers' short tracks came
+    /// out up to 28 % off; after 0.4 s up to 24 %.
+    pub velocity_settle: f64,
 }
 
 impl Default for TrackerConfig {
@@ -143,6 +151,7 @@ impl Default for TrackerConfig {
             max_coast: 0.8,
             tentative_max_coast: 0.3,
             initial_velocity_std: 1.5,
+            velocity_settle: 0.6,
         }
     }
 }
@@ -168,6 +177,7 @@ impl TrackerConfig {
         range("max_coast", self.max_coast, 0.0, 1e6)?;
         range("tentative_max_coast", self.tentative_max_coast, 0.0, 1e6)?;
         range("initial_velocity_std", self.initial_velocity_std, 1e-3, 1e3)?;
+        range("velocity_settle", self.velocity_settle, 0.0, 1e6)?;
         Ok(())
     }
 }
@@ -201,6 +211,7 @@ pub struct Track {
     /// Scans this track has been through, its birth scan included.
     scans: u32,
     confirmed: bool,
+    velocity_known: bool,
     birth: f64,
     last_update: f64,
 }
@@ -214,6 +225,12 @@ impl Track {
     /// Whether the track has been confirmed (see the module docs); tentative otherwise.
     pub fn confirmed(&self) -> bool {
         self.confirmed
+    }
+
+    /// Whether the velocity is settled enough to report: the track is confirmed and its hits
+    /// span [`TrackerConfig::velocity_settle`] seconds. It stays so for the track's life.
+    pub fn velocity_known(&self) -> bool {
+        self.velocity_known
     }
 
     /// Estimated position in metres, global frame.
@@ -272,6 +289,7 @@ impl Track {
             hits: 1,
             scans: 1,
             confirmed: config.confirm_hits <= 1,
+            velocity_known: config.confirm_hits <= 1 && config.velocity_settle <= 0.0,
             birth: stamp,
             last_update: stamp,
         }
@@ -362,6 +380,9 @@ impl Track {
         self.last_update = stamp;
         if self.hits >= config.confirm_hits {
             self.confirmed = true;
+        }
+        if self.confirmed && self.last_update - self.birth >= config.velocity_settle {
+            self.velocity_known = true;
         }
     }
 

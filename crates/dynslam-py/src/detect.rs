@@ -72,7 +72,8 @@ impl PyDetector {
         numpy::IntoPyArray::into_pyarray(beams, py)
     }
 
-    /// The live tracks as dicts: id, confirmed, position, velocity, speed, speed_kmh, hits.
+    /// The live tracks as dicts: id, confirmed, velocity_known, position, velocity, speed,
+    /// speed_kmh, hits.
     fn tracks<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
         self.inner
             .tracker()
@@ -83,6 +84,7 @@ impl PyDetector {
                 let (p, v) = (t.position(), t.velocity());
                 d.set_item("id", t.id().0)?;
                 d.set_item("confirmed", t.confirmed())?;
+                d.set_item("velocity_known", t.velocity_known())?;
                 d.set_item("position", [p.x, p.y])?;
                 d.set_item("velocity", [v.x, v.y])?;
                 d.set_item("speed", t.speed())?;

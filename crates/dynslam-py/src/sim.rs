@@ -1,7 +1,7 @@
 //! Bindings of the simulator.
 
 use dynslam_core::sim::{scenarios, MoverState, ScenarioSpec, SimScan, Simulator};
-use numpy::{IntoPyArray, PyArray1};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -113,6 +113,44 @@ impl PySimulator {
     /// Holds the sensor at `pose` [x, y, theta] from the next scan on.
     fn set_pose(&mut self, pose: Vec<f64>) -> PyResult<()> {
         self.inner.set_pose(convert::pose("pose", &pose)?).map_err(to_py_err)
+    }
+
+    /// (x_min, y_min, x_max, y_max) of the static world, or None for an empty world.
+    fn static_bounds(&self) -> Option<(f64, f64, f64, f64)> {
+        self.inner.static_bounds().map(|(a, b)| (a.x, a.y, b.x, b.y))
+    }
+
+    /// Distance (m) from each cell centre of a grid to the nearest static obstacle, shape
+    /// (height, width), row 0 at the bottom, cell (0, 0) with its lower-left corner at `origin`.
+    fn static_clearance<'py>(
+        &self,
+        py: Python<'py>,
+        origin: (f64, f64),
+        width: usize,
+        height: usize,
+        resolution: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let inner = &self.inner;
+        let cells = py
+            .detach(|| inner.static_clearance(nalgebra::Point2::new(origin.0, origin.1), width, height, resolution))
+            .map_err(to_py_err)?;
+        let array = numpy::ndarray::Array2::from_shape_vec((height, width), cells)
+            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+        Ok(array.into_pyarray(py))
+    }
+
+    /// Kind of each mover ("person" or "cart"), by id.
+    fn mover_kinds(&self) -> Vec<&'static str> {
+        use dynslam_core::sim::spec::MoverKind;
+        self.inner
+            .spec()
+            .movers
+            .iter()
+            .map(|m| match m.kind {
+                MoverKind::Person => "person",
+                MoverKind::Cart => "cart",
+            })
+            .collect()
     }
 
     /// Moves the sensor by the body-frame twist (vx, vy, omega) for dt seconds; returns the pose.

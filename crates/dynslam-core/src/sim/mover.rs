@@ -6,7 +6,7 @@ use rand::Rng;
 use crate::geometry::Pose2;
 use crate::sim::path::SmoothPath;
 use crate::sim::raycast::Shape;
-use crate::sim::spec::{Body, EndMode, MoverKind, MoverSpec};
+use crate::sim::spec::{Body, EndMode, MoverKind, MoverSpec, TurnSide};
 
 /// Leg radius of a person seen at knee height (m).
 pub const LEG_RADIUS: f64 = 0.065;
@@ -16,6 +16,14 @@ pub const LEG_HALF_GAP: f64 = 0.1;
 pub const BODY_RADIUS: f64 = 0.22;
 /// Relative amplitude of the slow speed changes of a walker.
 const SPEED_VARIATION: f64 = 0.12;
+/// Radius (m) of the U-turn a person makes at the ends of a pingpong path: a half circle of
+/// 0.5 m takes 1.3 s at 1.2 m/s, with 2.9 m/s² towards its centre, as people turn while walking.
+const PERSON_TURN_RADIUS: f64 = 0.5;
+/// Radius (m) of a cart's U-turn at the ends of a pingpong path.
+const CART_TURN_RADIUS: f64 = 1.0;
+/// Distance (m) over which a mover's sideways weave fades out towards the start of its path
+/// and its U-turns, so that it starts on its first waypoint and turns on a clean curve.
+const WANDER_FADE: f64 = 1.0;
 
 /// One mover, with the per-seed variations drawn when it is built.
 #[derive(Debug, Clone)]
@@ -25,6 +33,8 @@ pub struct Mover {
     /// Its spec (kind, name, size...).
     pub spec: MoverSpec,
     path: SmoothPath,
+    /// Points where the weave fades out: the start, the end or the U-turns.
+    quiet: Vec<Point2<f64>>,
     speed: f64,
     speed_omega: f64,
     speed_phase: f64,
@@ -61,10 +71,23 @@ impl Mover {
         } else {
             0.0
         };
+        let turn_radius = match spec.kind {
+            MoverKind::Person => PERSON_TURN_RADIUS,
+            MoverKind::Cart => CART_TURN_RADIUS,
+        };
+        let (path, quiet) = match (spec.end, pingpong_loop(&waypoints, turn_radius, spec.turn)) {
+            (EndMode::Pingpong, Some((way, quiet))) => (SmoothPath::closed(&way), quiet),
+            _ => {
+                let ends = [waypoints.first(), waypoints.last()];
+                let quiet = ends.into_iter().flatten().map(|w| Point2::new(w[0], w[1])).collect();
+                (SmoothPath::new(&waypoints), quiet)
+            }
+        };
         Self {
             id,
             spec: spec.clone(),
-            path: SmoothPath::new(&waypoints),
+            path,
+            quiet,
             speed,
             speed_omega: std::f64::consts::TAU / rng.random_range(3.0..7.0),
             speed_phase: rng.random_range(0.0..std::f64::consts::TAU),
@@ -92,15 +115,8 @@ impl Mover {
         }
         match self.spec.end {
             EndMode::Stop => (d.min(len), false),
-            EndMode::Loop => (d.rem_euclid(len), false),
-            EndMode::Pingpong => {
-                let m = d.rem_euclid(2.0 * len);
-                if m <= len {
-                    (m, false)
-                } else {
-                    (2.0 * len - m, true)
-                }
-            }
+            // A pingpong path is built as a closed loop with its U-turns in it.
+            EndMode::Loop | EndMode::Pingpong => (d.rem_euclid(len), false),
         }
     }
 
@@ -112,8 +128,8 @@ impl Mover {
         if self.spec.wander == 0.0 {
             return p;
         }
-        // The weave fades in over the first metre so the mover starts on its first waypoint.
-        let fade = (s.min(self.path.length() - s) / 1.0).clamp(0.0, 1.0);
+        let nearest_quiet = self.quiet.iter().map(|q| (p - q).norm()).fold(f64::INFINITY, f64::min);
+        let fade = (nearest_quiet / WANDER_FADE).clamp(0.0, 1.0);
         let normal = Vector2::new(-tangent.y, tangent.x);
         let offset = self.spec.wander
             * fade
@@ -178,6 +194,55 @@ impl Mover {
     }
 }
 
+/// The closed loop a pingpong mover walks: out along `way`, a U-turn of `radius` beyond the last
+/// waypoint, back along `way`, and a U-turn before the first waypoint that ends on it heading out
+/// again. People and carts do not reverse on the spot at full speed; an instant reversal would
+/// also be an infinite acceleration that no tracker could follow. Returns the loop's waypoints
+/// and the apexes of its two U-turns, or `None` for a path without length.
+fn pingpong_loop(
+    way: &[[f64; 2]],
+    radius: f64,
+    side: TurnSide,
+) -> Option<(Vec<[f64; 2]>, Vec<Point2<f64>>)> {
+    /// Points on each half circle: dense enough that the smooth curve follows the circle.
+    const TURN_POINTS: usize = 6;
+    let points: Vec<Point2<f64>> = way.iter().map(|w| Point2::new(w[0], w[1])).collect();
+    let (first, last) = (*points.first()?, *points.last()?);
+    let second = *points.iter().find(|p| (*p - first).norm() > 1e-9)?;
+    let before_last = *points.iter().rev().find(|p| (*p - last).norm() > 1e-9)?;
+    let sign = match side {
+        TurnSide::Left => 1.0,
+        TurnSide::Right => -1.0,
+    };
+    let aside = |v: Vector2<f64>| sign * Vector2::new(-v.y, v.x);
+    // The half circle entered at `entry` heading `heading`, from just after entry to its exit.
+    let half_circle = |entry: Point2<f64>, heading: Vector2<f64>| {
+        let centre = entry + radius * aside(heading);
+        (1..=TURN_POINTS).map(move |k| {
+            let phi = std::f64::consts::PI * k as f64 / TURN_POINTS as f64;
+            centre - radius * phi.cos() * aside(heading) + radius * phi.sin() * heading
+        })
+    };
+    let out = (last - before_last).normalize();
+    let back = (first - second).normalize();
+    // Enter the turn at the start so that it ends on the first waypoint.
+    let start_entry = first - 2.0 * radius * aside(back);
+    let end_apex = last + radius * (out + aside(out));
+    let start_apex = start_entry + radius * (back + aside(back));
+    let inner = &points[1..points.len() - 1];
+    let loop_points: Vec<Point2<f64>> = points
+        .iter()
+        .copied()
+        .chain(half_circle(last, out))
+        .chain(inner.iter().rev().copied())
+        .chain(std::iter::once(start_entry))
+        // The last point of the start turn is the first waypoint, where the loop closes.
+        .chain(half_circle(start_entry, back).take(TURN_POINTS - 1))
+        .collect();
+    let loop_way = loop_points.iter().map(|p| [p.x, p.y]).collect();
+    Some((loop_way, vec![first, end_apex, start_apex]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -193,6 +258,7 @@ mod tests {
             speed: 1.0,
             start: 1.0,
             end,
+            turn: TurnSide::Left,
             size: [1.0, 1.0],
             wander: 0.0,
             jitter: 0.0,
@@ -218,6 +284,27 @@ mod tests {
         // Find a time well into the way back.
         let t = (1..400).map(|k| k as f64 * 0.1).find(|&t| m.velocity(t).x < -0.5);
         assert!(t.is_some(), "never walked back");
+    }
+
+    #[test]
+    fn pingpong_turns_around_on_a_curve_without_stopping() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let m = Mover::new(0, &walker(EndMode::Pingpong), &mut rng);
+        let (mut slowest, mut fastest, mut max_accel) = (f64::INFINITY, 0.0_f64, 0.0_f64);
+        for k in 0..4000 {
+            let t = 1.5 + k as f64 * 0.01;
+            let v = m.velocity(t);
+            slowest = slowest.min(v.norm());
+            fastest = fastest.max(v.norm());
+            max_accel = max_accel.max(((m.velocity(t + 0.01) - v) / 0.01).norm());
+        }
+        // Two round trips of the 10 m path: the speed stays near 1 m/s through the turns, and
+        // the acceleration stays within what a person manages.
+        assert!(slowest > 0.7 && fastest < 1.3, "{slowest}..{fastest}");
+        assert!(max_accel < 5.0, "{max_accel}");
+        // The walk still reaches both ends.
+        let xs: Vec<f64> = (0..4000).map(|k| m.pose(1.5 + k as f64 * 0.01).x).collect();
+        assert!(xs.iter().any(|&x| x > 9.9) && xs.iter().any(|&x| x < 0.1));
     }
 
     #[test]

@@ -82,6 +82,21 @@ impl Obstacle {
             .unwrap_or(0.0)
     }
 
+    /// The obstacle's axis-aligned bounding box.
+    pub fn aabb(&self) -> parry2d_f64::bounding_volume::Aabb {
+        self.shape.to_parry().compute_aabb(&self.placement)
+    }
+
+    /// Distance from `point` to this obstacle (0 inside a solid shape).
+    pub fn distance_to_point(&self, point: Point2<f64>) -> f64 {
+        use parry2d_f64::query::PointQuery;
+        match self.shape {
+            Shape::Segment(a, b) => Segment::new(a, b).distance_to_point(&self.placement, &point, true),
+            Shape::Ball(r) => Ball::new(r).distance_to_point(&self.placement, &point, true),
+            Shape::Cuboid(h) => Cuboid::new(h).distance_to_point(&self.placement, &point, true),
+        }
+    }
+
     /// The unit normal of a segment obstacle (for mirroring beams off glass).
     pub fn segment_normal(&self) -> Option<Vector2<f64>> {
         match self.shape {

@@ -220,6 +220,44 @@ impl Simulator {
         self.scan_at(index, stamp, pose)
     }
 
+    /// The bounding box (min, max corners) of the static world, or `None` for an empty world.
+    pub fn static_bounds(&self) -> Option<(Point2<f64>, Point2<f64>)> {
+        use parry2d_f64::bounding_volume::BoundingVolume;
+        let mut boxes = self.statics.iter().map(|o| o.aabb());
+        let first = boxes.next()?;
+        let all = boxes.fold(first, |acc, b| acc.merged(&b));
+        Some((all.mins, all.maxs))
+    }
+
+    /// Distance from the centre of every cell of a grid to the nearest static obstacle (walls,
+    /// boxes, circles and glass; 0 inside a solid one): the ground truth that planners and
+    /// exploration are measured against. Cells are row-major with row 0 at the bottom, cell
+    /// (ix, iy) centred on `origin + resolution * (ix + 0.5, iy + 0.5)`.
+    pub fn static_clearance(&self, origin: Point2<f64>, width: usize, height: usize, resolution: f64) -> Result<Vec<f32>> {
+        crate::error::finite("origin.x", origin.x)?;
+        crate::error::finite("origin.y", origin.y)?;
+        if !(resolution.is_finite() && resolution > 0.0) {
+            return Err(CoreError::OutOfRange { field: "resolution".into(), value: resolution, expected: "> 0".into() });
+        }
+        const MAX_CELLS: usize = 50_000_000;
+        if width == 0 || height == 0 || width.saturating_mul(height) > MAX_CELLS {
+            return Err(CoreError::OutOfRange {
+                field: "width * height".into(),
+                value: width as f64 * height as f64,
+                expected: format!("between 1 and {MAX_CELLS} cells"),
+            });
+        }
+        let mut out = Vec::with_capacity(width * height);
+        for iy in 0..height {
+            for ix in 0..width {
+                let p = origin + Vector2::new(ix as f64 + 0.5, iy as f64 + 0.5) * resolution;
+                let d = self.statics.iter().map(|o| o.distance_to_point(p)).fold(f64::INFINITY, f64::min);
+                out.push(d.min(f64::from(f32::MAX)) as f32);
+            }
+        }
+        Ok(out)
+    }
+
     /// Every obstacle at time `t`: the static ones, then the movers' shapes.
     pub fn obstacles_at(&self, t: f64) -> Vec<Obstacle> {
         let mut obstacles = self.statics.clone();
@@ -322,6 +360,22 @@ mod tests {
              [[walls]]\npoints = [[-5.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0]]\nclosed = true\n{extra}"
         );
         ScenarioSpec::from_toml(&text, "room").expect("valid")
+    }
+
+    #[test]
+    fn static_clearance_measures_the_distance_to_walls_and_boxes() {
+        let sim = Simulator::new(room("[[boxes]]\ncenter = [2.0, 0.0]\nsize = [1.0, 1.0]"), 0).expect("sim");
+        let (lo, hi) = sim.static_bounds().expect("walls");
+        assert!((lo - Point2::new(-5.0, -5.0)).norm() < 1e-9 && (hi - Point2::new(5.0, 5.0)).norm() < 1e-9);
+        // 10 x 10 cells of 1 m over the room: centres at -4.5 .. 4.5.
+        let c = sim.static_clearance(Point2::new(-5.0, -5.0), 10, 10, 1.0).expect("grid");
+        let at = |x: f64, y: f64| c[((y + 4.5) as usize) * 10 + (x + 4.5) as usize];
+        assert!((at(-4.5, -4.5) - 0.5).abs() < 1e-6);
+        assert!((at(-0.5, -0.5) - 2.0).abs() < 1e-6, "{}", at(-0.5, -0.5)); // 2 m to the box's left side
+        assert_eq!(at(1.5, -0.5), 0.0); // inside the box
+        assert!(sim.static_clearance(Point2::new(0.0, 0.0), 0, 3, 1.0).is_err());
+        assert!(sim.static_clearance(Point2::new(f64::NAN, 0.0), 3, 3, 1.0).is_err());
+        assert!(sim.static_clearance(Point2::new(0.0, 0.0), 3, 3, -1.0).is_err());
     }
 
     #[test]

@@ -184,8 +184,19 @@ pub enum EndMode {
     Stop,
     /// Start again from the first waypoint (for closed paths).
     Loop,
-    /// Walk back along the path, and again.
+    /// Walk back along the path, and again, with a U-turn at each end (see [`MoverSpec::turn`]).
     Pingpong,
+}
+
+/// Which way a pingpong mover makes its U-turns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum TurnSide {
+    /// Turn to the left of the way it walks.
+    #[default]
+    Left,
+    /// Turn to the right.
+    Right,
 }
 
 /// A person or vehicle moving along a smooth path through waypoints.
@@ -211,6 +222,10 @@ pub struct MoverSpec {
     /// What happens at the end of the path.
     #[serde(default)]
     pub end: EndMode,
+    /// The side of a pingpong mover's U-turns (half circles of 0.5 m for people, 1 m for carts,
+    /// beyond the ends of the path); choose the side with room.
+    #[serde(default)]
+    pub turn: TurnSide,
     /// Cart footprint [length, width] in metres.
     #[serde(default = "default_cart_size")]
     pub size: [f64; 2],
