@@ -1,0 +1,69 @@
+"""The LoRa command link to the holonomic robot (commands and replies only; no lidar data).
+
+- :mod:`dynslam.robot.frames`: frame layout (COBS, CRC-16, truncated HMAC-SHA256, counter),
+  message types;
+- :mod:`dynslam.robot.airtime`: LoRa airtime and the duty-cycle budget;
+- :mod:`dynslam.robot.keys`: the shared key from a file or ``$DYNSLAM_LORA_KEY``;
+- :mod:`dynslam.robot.link`: :class:`CommandLink`, the host's end;
+- :mod:`dynslam.robot.robot_side`: :class:`RobotEndpoint`, the robot's end (reference, simulator);
+- :mod:`dynslam.robot.lorasim`: a simulated modem pair as the pyserial URL ``lorasim://name``
+  (registered on import of this package).
+"""
+
+from __future__ import annotations
+
+from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
+from dynslam.robot.frames import (
+    Ack,
+    AckResult,
+    Counter,
+    FileCounter,
+    FrameError,
+    Heartbeat,
+    Mode,
+    Status,
+    StatusRequest,
+    Stop,
+    Velocity,
+    Waypoints,
+    decode_frame,
+    encode_frame,
+)
+from dynslam.robot.keys import KeyFileError, generate_key, load_key, write_key_file
+from dynslam.robot.link import CommandLink, LinkError, LinkStats, Pending
+from dynslam.robot.lorasim import register
+from dynslam.robot.robot_side import RobotEndpoint, RobotStats, Twist
+
+register()
+
+__all__ = [
+    "Ack",
+    "AckResult",
+    "CommandLink",
+    "Counter",
+    "DutyCycleBudget",
+    "DutyCycleExceeded",
+    "FileCounter",
+    "FrameError",
+    "Heartbeat",
+    "KeyFileError",
+    "LinkError",
+    "LinkStats",
+    "Mode",
+    "Pending",
+    "RobotEndpoint",
+    "RobotStats",
+    "Status",
+    "StatusRequest",
+    "Stop",
+    "Twist",
+    "Velocity",
+    "Waypoints",
+    "decode_frame",
+    "encode_frame",
+    "generate_key",
+    "load_key",
+    "lora_airtime_s",
+    "register",
+    "write_key_file",
+]
