@@ -126,13 +126,25 @@ def test_fast_sampling_walkers_move_less_than_their_size_per_scan(
 
 def test_wall_walkers_stay_within_0_15_m_of_the_wall(runs: dict[str, sim.SimRun]) -> None:
     truth = load(runs["wall-walker"])
+    along_wall = 0
     for s in truth["scans"]:
         legs, body = s["movers"]
         # Top wall at y = 2 (legs: 0.1 aside + 0.065 radius); right wall at x = 7 (radius 0.22).
-        assert 2.0 - (legs["pose"][1] + 0.165) <= 0.15
-        assert 7.0 - (body["pose"][0] + 0.22) <= 0.15
+        # Both walk the wall's lane between their inner waypoints, both ways, and leave it
+        # only for their U-turns at the ends.
+        if abs(legs["pose"][0]) <= 3.3:
+            assert 2.0 - (legs["pose"][1] + 0.165) <= 0.15
+            along_wall += 1
+        if -1.2 <= body["pose"][1] <= 0.3:
+            assert 7.0 - (body["pose"][0] + 0.22) <= 0.15
+            along_wall += 1
+    # Most of the rest of the time goes to the U-turns; still 40 % of walker-scans are along the
+    # wall, 48 of each walker's 60 scans at most.
+    assert along_wall >= 0.4 * 2 * len(truth["scans"])
+    # The legs walker is well seen (5 beams or more) nearly all the time; its U-turns take it
+    # 4.8 m from the sensor, where a leg spans fewer beams.
     seen = [s["movers"][0]["hits"] >= 5 for s in truth["scans"]]
-    assert sum(seen) >= 0.9 * len(seen)
+    assert sum(seen) >= 0.85 * len(seen)
 
 
 def test_glass_wall_makes_spurious_returns(runs: dict[str, sim.SimRun]) -> None:

@@ -197,3 +197,121 @@ class Slam:
 
 def default_slam_config() -> str:
     """The Rust core's default SLAM configuration as JSON."""
+
+# --------------------------------------------------------------------------------------------
+# Navigation (crates/dynslam-py/src/nav.rs)
+
+class NavMap:
+    """The navigation cost map: inflated obstacles, unknown space per policy, dynamic objects;
+    plans with A* (8-connected, octile, no corner cutting). ``unknown`` is "free", "lethal" or
+    a cost in [0, 1] (default 0.5)."""
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        *,
+        robot_radius: float = 0.3,
+        inflation_radius: float = 0.8,
+        cost_decay: float = 5.0,
+        cost_scale: float = 5.0,
+        unknown: str | float | None = None,
+        occupied_threshold: float = 0.65,
+        free_threshold: float = 0.35,
+    ) -> None: ...
+    @staticmethod
+    def from_classes(
+        values: npt.NDArray[np.int8],
+        resolution: float,
+        origin: tuple[float, float] | list[float],
+        *,
+        robot_radius: float = 0.3,
+        inflation_radius: float = 0.8,
+        cost_decay: float = 5.0,
+        cost_scale: float = 5.0,
+        unknown: str | float | None = None,
+        occupied_threshold: float = 0.65,
+        free_threshold: float = 0.35,
+    ) -> NavMap:
+        """From ROS values (int8 (height, width), row 0 at the bottom): -1 unknown, 0..100 %."""
+    def costs(self) -> npt.NDArray[np.float32]:
+        """(height, width): 0..1 traversable, inf lethal."""
+    def lethal(self) -> npt.NDArray[np.bool_]: ...
+    def distances(self) -> npt.NDArray[np.float32]:
+        """Distance (m) to the nearest static obstacle, inf when there is none."""
+    def classes(self) -> npt.NDArray[np.int8]: ...
+    def config(self) -> dict[str, Any]: ...
+    @property
+    def origin(self) -> tuple[float, float]: ...
+    @property
+    def resolution(self) -> float: ...
+    @property
+    def shape(self) -> tuple[int, int]: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    def world_to_cell(self, x: float, y: float) -> tuple[int, int] | None: ...
+    def cell_to_world(self, ix: int, iy: int) -> tuple[float, float]: ...
+    def is_free(self, x: float, y: float) -> bool: ...
+    def set_dynamic_objects(
+        self, objects: list[tuple[float, float, float, float, float]], horizon: float = 2.0, step: float = 0.25
+    ) -> int:
+        """Objects (x, y, radius, vx, vy) stamped every ``step`` s up to ``horizon`` s; cells stamped."""
+    def clear_dynamic_objects(self) -> None: ...
+    def plan(self, start: list[float] | tuple[float, float], goal: list[float] | tuple[float, float]) -> dict[str, Any] | None:
+        """GIL released: path ((n, 2) float64), cells ((n, 2) int64), cost (m, weighted), expanded."""
+    def smooth(
+        self, path: npt.NDArray[np.float64], tolerance: float = 0.05, spacing: float | None = None
+    ) -> npt.NDArray[np.float64]: ...
+    def free_goal_near(
+        self, x: float, y: float, max_radius: float = 1.0, from_xy: list[float] | tuple[float, float] | None = None
+    ) -> tuple[float, float] | None: ...
+    def next_frontier_goal(
+        self,
+        robot_xy: list[float] | tuple[float, float],
+        min_size: int = 5,
+        travel_weight: float = 1.0,
+        sensor_range: float = 3.0,
+    ) -> dict[str, Any] | None:
+        """target, cell, score, gain (m²), travel_cost (m), group, groups, candidates; None when done."""
+    def frontiers(self) -> list[dict[str, Any]]:
+        """Per group: cells ((k, 2) float64), size, centroid (x, y), target (x, y)."""
+
+def first_conflict(
+    path: npt.NDArray[np.float64],
+    from_index: int,
+    centers: npt.NDArray[np.float64],
+    clearance: float = 0.5,
+) -> tuple[int, int, float] | None:
+    """(object_index, path_index, distance) of the first segment ahead within ``clearance``."""
+
+def distance_to_path(path: npt.NDArray[np.float64], from_index: int, x: float, y: float) -> tuple[float, int] | None: ...
+def astar_grid(
+    blocked: npt.NDArray[np.uint8], start: tuple[int, int], goal: tuple[int, int]
+) -> tuple[float, npt.NDArray[np.int64]] | None:
+    """A* on a binary grid (non-zero blocked), GIL released: (cost, cells (n, 2) of (ix, iy))."""
+
+def bench_grid(kind: str, size: int, seed: int) -> npt.NDArray[np.uint8]:
+    """The benchmark grid "open", "cluttered" or "maze" (1 blocked), as benches/astar.rs uses."""
+
+# --- velocity check against predicted movers (dynslam_core::avoid) ------------------------------
+
+def choose_velocity(
+    position: tuple[float, float],
+    current: tuple[float, float],
+    wanted: tuple[float, float],
+    movers: npt.NDArray[np.float64],
+    lethal: npt.NDArray[np.uint8] | None = None,
+    origin: tuple[float, float] = (0.0, 0.0),
+    resolution: float = 0.05,
+    robot_radius: float = 0.3,
+    margin: float = 0.25,
+    horizon: float = 3.0,
+    static_horizon: float = 0.6,
+    step: float = 0.1,
+    max_speed: float = 0.6,
+    max_accel: float = 0.8,
+    directions: int = 16,
+) -> tuple[float, float, float, bool]:
+    """A safe velocity near ``wanted`` against movers (M, 5: x, y, vx, vy, radius) and lethal
+    cells; returns (vx, vy, clearance, evasive)."""

@@ -197,6 +197,80 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] | None) -> int:
+    """One closed-loop run with the rerun recording, the summary picture and the table."""
+    import time
+
+    from tqdm import tqdm
+
+    from dynslam.closed_loop import ClosedLoopConfig, run
+    from dynslam.summary import format_summary_table, write_summary_png
+    from dynslam.viz import NullVisualizer, RerunVisualizer
+
+    config = ClosedLoopConfig(
+        scenario=args.scenario,
+        seed=args.seed,
+        mode=mode,  # type: ignore[arg-type]
+        goal=goal,
+        max_time=args.max_time,
+        use_slam=not args.true_poses,
+    )
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    rrd = None if args.no_rerun else out / f"{args.name}.rrd"
+    viz = NullVisualizer() if args.no_rerun and not args.spawn else RerunVisualizer(path=rrd, spawn=args.spawn)
+    viz.begin(f"dynslam {args.name}: {args.scenario} seed {args.seed}", None)
+    bar = tqdm(total=round(args.max_time), desc=f"{args.name} {args.scenario}", unit="sim s", disable=args.quiet or None)
+    done = [0]
+
+    def progress(stamp: float) -> None:
+        if int(stamp) > done[0]:
+            bar.update(int(stamp) - done[0])
+            done[0] = int(stamp)
+
+    t0 = time.perf_counter()
+    try:
+        result = run(config, on_cycle=viz.log_cycle, progress=progress)
+        viz.finish(result.record)
+    finally:
+        bar.close()
+        viz.close()
+    wall = time.perf_counter() - t0
+    png = write_summary_png(result.record, out / "summary.png")
+    metrics = result.metrics.to_dict()
+    metrics["wall_s"] = wall
+    print(format_summary_table(metrics))
+    if rrd is not None:
+        print(f"recording: {rrd}")
+    print(f"picture:   {png}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    args.name = "demo"
+    return _closed_loop(args, "explore", None)
+
+
+def _cmd_navigate(args: argparse.Namespace) -> int:
+    args.name = "navigate"
+    try:
+        x, y = (float(v) for v in args.goal.split(","))
+    except ValueError:
+        raise DynslamError(f"--goal: expected X,Y in metres, got {args.goal!r}") from None
+    return _closed_loop(args, "goal", (x, y))
+
+
+def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
+    p.add_argument("--scenario", default="demo-hall", help="built-in scenario or world file (default demo-hall)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the people's paths and the noise")
+    p.add_argument("--out", type=Path, default=Path("."), help="folder for the .rrd and summary.png")
+    p.add_argument("--max-time", type=float, default=max_time, help=f"simulated seconds at most (default {max_time:g})")
+    p.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
+    p.add_argument("--no-rerun", action="store_true", help="no .rrd recording")
+    p.add_argument("--true-poses", action="store_true", help="the simulator's poses instead of SLAM")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _parser() -> argparse.ArgumentParser:
     from dynslam import __version__
     from dynslam.sim import DEFAULT_SCENARIO
@@ -283,6 +357,24 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tolerance", type=float, default=0.05, help="stamp matching tolerance (s)")
     p.add_argument("--json", action="store_true", help="print the errors as JSON")
     p.set_defaults(func=_cmd_eval_slam)
+
+    p = sub.add_parser(
+        "demo",
+        help="explore a simulated hall while people walk through it: demo.rrd, summary.png, a table",
+    )
+    _closed_loop_arguments(p, 240.0)
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("navigate", help="drive to a goal in a simulated scenario among walking people")
+    p.add_argument("--goal", default="8,-6", help="goal X,Y in metres, world frame (default 8,-6)")
+    _closed_loop_arguments(p, 150.0)
+    p.set_defaults(func=_cmd_navigate)
+
+    from dynslam.lidar import emulator
+
+    p = sub.add_parser("lidar-emulator", help="a SICK LD-OEM 1000 on TCP streaming a simulated scenario")
+    emulator.add_arguments(p)
+    p.set_defaults(func=emulator.run)
     return parser
 
 

@@ -18,11 +18,15 @@
 //! - [`cluster`], [`features`], [`matching`], [`roi`], [`visibility`]: the stages of dynamic-object
 //!   detection; [`detector`] runs them, in the paper's literal mode or the improved default.
 //! - [`tracking`] and [`assignment`]: tracks of detected objects over time.
+//! - [`nav`]: navigation: inflated cost map with dynamic objects, grid A*, free goals, smoothing,
+//!   path conflicts and frontier exploration.
+//! - [`avoid`]: the velocity check against predicted movers between planner and robot.
 //! - [`error`]: the one error enum every fallible function returns.
 
 #![warn(missing_docs)]
 
 pub mod assignment;
+pub mod avoid;
 pub mod cluster;
 pub mod detector;
 pub mod features;
@@ -30,6 +34,7 @@ pub mod error;
 pub mod geometry;
 pub mod grid;
 pub mod matching;
+pub mod nav;
 pub mod roi;
 pub mod sim;
 pub mod slam;

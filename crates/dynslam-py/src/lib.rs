@@ -3,10 +3,12 @@
 
 use pyo3::prelude::*;
 
+mod avoid;
 mod convert;
 mod detect;
 mod geometry;
 mod grid;
+mod nav;
 mod sim;
 mod slam;
 
@@ -26,9 +28,11 @@ pub(crate) fn to_py_err(err: dynslam_core::CoreError) -> PyErr {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DynslamError", m.py().get_type::<DynslamError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    avoid::register(m)?;
     detect::register(m)?;
     geometry::register(m)?;
     grid::register(m)?;
+    nav::register(m)?;
     sim::register(m)?;
     slam::register(m)?;
     Ok(())

@@ -13,6 +13,7 @@ const BUILT_IN: &[(&str, &str)] = &[
     ("wall-walker", include_str!("../../scenarios/wall-walker.toml")),
     ("glass-wall", include_str!("../../scenarios/glass-wall.toml")),
     ("static-scene", include_str!("../../scenarios/static-scene.toml")),
+    ("demo-hall", include_str!("../../scenarios/demo-hall.toml")),
 ];
 
 /// The scenario `dynslam sim` runs when none is named.

@@ -1,0 +1,83 @@
+"""Closed-loop runs in the simulator: navigation to a goal and exploration among walking people.
+
+    python benches/closed_loop.py [--runs 20] [--modes goal,explore] [--scenario demo-hall]
+                                  [--goal 8,-6] [--max-time 240] [--json out.json]
+
+Each run is one seed of the scenario (the people's paths, speeds and timing change with it). It
+prints one line per run and a Markdown table of the totals: collisions (a person's or cart's
+footprint closer than 0.1 m to the robot's), goals reached where a path exists, time, path length
+against the shortest path in the static map, stops and re-plans, and for exploration the share of
+the reachable free space mapped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from dynslam.closed_loop import ClosedLoopConfig, run
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=20)
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--modes", default="goal,explore")
+    parser.add_argument("--scenario", default="demo-hall")
+    parser.add_argument("--goal", default="8,-6")
+    parser.add_argument("--max-time", type=float, default=240.0)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    goal = tuple(float(v) for v in args.goal.split(","))
+    rows = []
+    for mode in args.modes.split(","):
+        for seed in range(args.first_seed, args.first_seed + args.runs):
+            t0 = time.perf_counter()
+            config = ClosedLoopConfig(scenario=args.scenario, seed=seed, mode=mode,
+                                      goal=goal if mode == "goal" else None, max_time=args.max_time)
+            m = run(config).metrics.to_dict()
+            m["wall_s"] = time.perf_counter() - t0
+            rows.append(m)
+            extra = (f"reached {m['goal_reached']} in {m['time_to_goal_s']} s, path x{m['path_ratio']:.2f}"
+                     if mode == "goal" and m["path_ratio"] else f"coverage {m['coverage']}, complete {m['exploration_complete']}")
+            print(f"{mode} seed {seed}: collisions {m['collisions']} (min gap {m['min_mover_gap']:.2f} m), "
+                  f"{extra}, stops {m['stops']}, replans {sum(m['replans'].values())}, "
+                  f"{m['time_s']:.1f} s simulated in {m['wall_s']:.1f} s, {m['ms_per_cycle']:.1f} ms/cycle",
+                  file=sys.stderr, flush=True)
+    print("| mode | runs | collisions | runs with a collision | min gap (m) | goal reached | coverage min / mean | "
+          "complete | sim time mean (s) | path / shortest mean (max) | stops mean | re-plans mean | ms/cycle mean (p95 max) | wall s mean |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for mode in args.modes.split(","):
+        rs = [r for r in rows if r["mode"] == mode]
+        if not rs:
+            continue
+        coll = sum(r["collisions"] for r in rs)
+        with_coll = sum(1 for r in rs if r["collisions"])
+        gap = min(r["min_mover_gap"] for r in rs)
+        if mode == "goal":
+            exists = [r for r in rs if r["path_exists"]]
+            reached = f"{sum(1 for r in exists if r['goal_reached'])}/{len(exists)}"
+            ratios = [r["path_ratio"] for r in rs if r["path_ratio"]]
+            ratio = f"{statistics.mean(ratios):.2f} ({max(ratios):.2f})" if ratios else "-"
+            cov, complete = "-", "-"
+        else:
+            reached, ratio = "-", "-"
+            covs = [r["coverage"] for r in rs]
+            cov = f"{min(covs):.3f} / {statistics.mean(covs):.3f}"
+            complete = f"{sum(1 for r in rs if r['exploration_complete'])}/{len(rs)}"
+        print(f"| {mode} | {len(rs)} | {coll} | {with_coll} | {gap:.2f} | {reached} | {cov} | {complete} | "
+              f"{statistics.mean(r['time_s'] for r in rs):.1f} | {ratio} | "
+              f"{statistics.mean(r['stops'] for r in rs):.1f} | {statistics.mean(sum(r['replans'].values()) for r in rs):.1f} | "
+              f"{statistics.mean(r['ms_per_cycle'] for r in rs):.1f} ({max(r['ms_per_cycle_p95'] for r in rs):.1f}) | "
+              f"{statistics.mean(r['wall_s'] for r in rs):.1f} |")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

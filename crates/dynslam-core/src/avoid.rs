@@ -1,0 +1,356 @@
+//! The last check between the planner's command and the robot: a velocity that keeps clear of
+//! the people and vehicles the tracker predicts, over the next seconds.
+//!
+//! The planner's rules (stop when an object comes within 0.5 m of the path ahead, then plan
+//! anew) keep the path clear, but people walk where they like: a robot that stands still while
+//! someone walks into it has still collided. [`choose_velocity`] takes the velocity the path
+//! follower wants and a set of candidates around it (every direction at full and half speed,
+//! and standing still), rolls each out over [`AvoidConfig::horizon`] with the robot's
+//! acceleration limit against every mover's constant-velocity prediction and the static lethal
+//! cells, and keeps the wanted velocity if it stays clear, else the candidate with the least
+//! cost: intrusion into the margin, weighted to trust near predictions more than far ones,
+//! against deviation from the wanted velocity. Hard thresholds ("the nearest safe candidate,
+//! else the one with most clearance") did worse in simulation: with no safe candidate they
+//! picked moves that kept clearance for 3 s at the price of running out of room.
+
+use nalgebra::{Point2, Vector2};
+
+use crate::error::{finite, CoreError, Result};
+
+/// A moving object as the tracker predicts it: constant velocity from its current position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MovingObstacle {
+    /// Current centre (m).
+    pub position: Point2<f64>,
+    /// Velocity (m/s).
+    pub velocity: Vector2<f64>,
+    /// Radius of its footprint (m).
+    pub radius: f64,
+}
+
+/// Static cells the robot's centre must not enter: a row-major mask, row 0 at the bottom.
+#[derive(Debug, Clone, Copy)]
+pub struct LethalCells<'a> {
+    /// One entry a cell, nonzero where the robot's centre may not be.
+    pub cells: &'a [u8],
+    /// Cells a row.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// World position of the lower-left corner of cell (0, 0).
+    pub origin: Point2<f64>,
+    /// Metres a cell.
+    pub resolution: f64,
+}
+
+impl LethalCells<'_> {
+    fn check(&self) -> Result<()> {
+        if self.cells.len() != self.width.saturating_mul(self.height) {
+            return Err(CoreError::LengthMismatch {
+                what: "lethal cells",
+                left_name: "cells",
+                left: self.cells.len(),
+                right_name: "width * height",
+                right: self.width.saturating_mul(self.height),
+            });
+        }
+        finite("lethal.origin.x", self.origin.x)?;
+        finite("lethal.origin.y", self.origin.y)?;
+        if !(self.resolution.is_finite() && self.resolution > 0.0) {
+            return Err(CoreError::OutOfRange {
+                field: "lethal.resolution".into(),
+                value: self.resolution,
+                expected: "> 0".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Whether `p` is in a lethal cell; outside the grid counts as free (unknown to the map).
+    fn lethal(&self, p: Point2<f64>) -> bool {
+        let fx = (p.x - self.origin.x) / self.resolution;
+        let fy = (p.y - self.origin.y) / self.resolution;
+        if !(fx >= 0.0 && fy >= 0.0) {
+            return false;
+        }
+        let (ix, iy) = (fx as usize, fy as usize);
+        ix < self.width && iy < self.height && self.cells[iy * self.width + ix] != 0
+    }
+}
+
+/// Settings of [`choose_velocity`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AvoidConfig {
+    /// Radius of the robot's footprint (m). Default 0.3.
+    pub robot_radius: f64,
+    /// Gap (m) to keep between the robot's footprint and a mover's over the horizon. Default
+    /// 0.25: collisions are counted below 0.1, and predictions drift as people change pace.
+    pub margin: f64,
+    /// Seconds to look ahead. Default 3.0: long enough that backing away from a walker who
+    /// keeps coming (safe for 2 s, caught up after) loses to stepping aside, and a walker at
+    /// 1.5 m/s is seen 4.5 m ahead, where a robot at 0.6 m/s still has time to step 0.7 m aside.
+    pub horizon: f64,
+    /// Seconds of each roll-out checked against the lethal cells. Default 0.6: the path
+    /// follower turns with the path, so a straight roll-out of 3 s would run into walls the
+    /// path goes around, and a robot approaching a narrow gap would refuse every velocity.
+    pub static_horizon: f64,
+    /// Seconds between the points of a roll-out. Default 0.1.
+    pub step: f64,
+    /// Fastest speed of the robot (m/s). Default 0.6.
+    pub max_speed: f64,
+    /// Largest change of velocity per second (m/s²). Default 0.8.
+    pub max_accel: f64,
+    /// Directions tried around the circle. Default 16.
+    pub directions: usize,
+}
+
+impl Default for AvoidConfig {
+    fn default() -> Self {
+        Self { robot_radius: 0.3, margin: 0.25, horizon: 3.0, static_horizon: 0.6, step: 0.1, max_speed: 0.6, max_accel: 0.8, directions: 16 }
+    }
+}
+
+impl AvoidConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |field: &str, v: f64, hi: f64| -> Result<()> {
+            finite(field, v)?;
+            if v > 0.0 && v <= hi {
+                Ok(())
+            } else {
+                Err(CoreError::OutOfRange { field: field.into(), value: v, expected: format!("> 0 and <= {hi}") })
+            }
+        };
+        positive("robot_radius", self.robot_radius, 100.0)?;
+        finite("margin", self.margin)?;
+        if !(0.0..=100.0).contains(&self.margin) {
+            return Err(CoreError::OutOfRange { field: "margin".into(), value: self.margin, expected: "0..=100".into() });
+        }
+        positive("horizon", self.horizon, 60.0)?;
+        positive("step", self.step, self.horizon)?;
+        positive("static_horizon", self.static_horizon, 60.0)?;
+        positive("max_speed", self.max_speed, 100.0)?;
+        positive("max_accel", self.max_accel, 1000.0)?;
+        if !(1..=360).contains(&self.directions) {
+            return Err(CoreError::OutOfRange {
+                field: "directions".into(),
+                value: self.directions as f64,
+                expected: "1..=360".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The velocity [`choose_velocity`] picked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Choice {
+    /// The velocity to command (m/s, world frame).
+    pub velocity: Vector2<f64>,
+    /// Smallest predicted gap (m) between footprints over the horizon with it (infinite when
+    /// nothing moves nearby).
+    pub clearance: f64,
+    /// Whether it differs from the wanted velocity because that one was unsafe.
+    pub evasive: bool,
+}
+
+/// Picks the velocity to command: `wanted` if it keeps [`AvoidConfig::margin`] from every
+/// mover and out of `lethal` over the horizon; else, of the candidates that stay out of
+/// `lethal`, the one that best trades intrusion into the margin (deeper and sooner costs more,
+/// overlap ten times more) against deviation from `wanted`. `current` is the robot's velocity now; the roll-outs
+/// reach each candidate within the acceleration limit. Non-finite inputs are errors.
+pub fn choose_velocity(
+    position: Point2<f64>,
+    current: Vector2<f64>,
+    wanted: Vector2<f64>,
+    movers: &[MovingObstacle],
+    lethal: Option<&LethalCells<'_>>,
+    config: &AvoidConfig,
+) -> Result<Choice> {
+    config.validate()?;
+    for (field, v) in [
+        ("position.x", position.x),
+        ("position.y", position.y),
+        ("current.x", current.x),
+        ("current.y", current.y),
+        ("wanted.x", wanted.x),
+        ("wanted.y", wanted.y),
+    ] {
+        finite(field, v)?;
+    }
+    for (i, m) in movers.iter().enumerate() {
+        for (name, v) in [
+            ("x", m.position.x),
+            ("y", m.position.y),
+            ("vx", m.velocity.x),
+            ("vy", m.velocity.y),
+            ("radius", m.radius),
+        ] {
+            finite(&format!("movers[{i}].{name}"), v)?;
+        }
+        if m.radius < 0.0 {
+            return Err(CoreError::OutOfRange {
+                field: format!("movers[{i}].radius"),
+                value: m.radius,
+                expected: ">= 0".into(),
+            });
+        }
+    }
+    if let Some(l) = lethal {
+        l.check()?;
+    }
+    let wanted = clamp_norm(wanted, config.max_speed);
+    let rollout = |target: Vector2<f64>| rollout(position, current, target, movers, lethal, config);
+    let first = rollout(wanted);
+    if !first.hits_static && first.intrusion == 0.0 {
+        return Ok(Choice { velocity: wanted, clearance: first.clearance, evasive: false });
+    }
+    let mut best: Option<(f64, Vector2<f64>, f64)> = None;
+    let mut consider = |v: Vector2<f64>, r: Rollout| {
+        if r.hits_static {
+            return;
+        }
+        let deviation = (v - wanted).norm() / config.max_speed;
+        let cost = INTRUSION_WEIGHT * r.intrusion + deviation * deviation;
+        if best.is_none_or(|(c, _, _)| cost < c) {
+            best = Some((cost, v, r.clearance));
+        }
+    };
+    consider(wanted, first);
+    consider(Vector2::zeros(), rollout(Vector2::zeros()));
+    for k in 0..config.directions {
+        let a = std::f64::consts::TAU * k as f64 / config.directions as f64;
+        let dir = Vector2::new(a.cos(), a.sin());
+        for fraction in [1.0, 2.0 / 3.0, 1.0 / 3.0] {
+            let v = dir * config.max_speed * fraction;
+            consider(v, rollout(v));
+        }
+    }
+    Ok(match best {
+        Some((_, v, c)) => Choice { velocity: v, clearance: c, evasive: v != wanted },
+        // Every candidate runs into a wall: stand still and let the planner find a way.
+        None => Choice { velocity: Vector2::zeros(), clearance: first.clearance, evasive: true },
+    })
+}
+
+/// Weight of the intrusion (m² s) against the squared deviation from the wanted velocity (in
+/// units of the top speed): 1 cm of intrusion for 1 s outweighs turning 30 % of the top speed.
+const INTRUSION_WEIGHT: f64 = 1000.0;
+/// Time constant (s) of the trust in a prediction: intrusions 1.5 s ahead count 37 % as much
+/// as intrusions now, as people change course.
+const TRUST_TIME: f64 = 1.5;
+
+fn clamp_norm(v: Vector2<f64>, max: f64) -> Vector2<f64> {
+    let n = v.norm();
+    if n > max {
+        v * (max / n)
+    } else {
+        v
+    }
+}
+
+/// What one roll-out of a candidate velocity found.
+#[derive(Debug, Clone, Copy)]
+struct Rollout {
+    /// Smallest footprint gap to a mover (m).
+    clearance: f64,
+    /// Sum over the roll-out of (margin - gap)² · step · trust(t) where the gap is below the
+    /// margin, ten times more where the footprints overlap.
+    intrusion: f64,
+    /// Whether the robot's centre enters a lethal cell.
+    hits_static: bool,
+}
+
+/// Rolls the robot out from `current` towards `target` within the acceleration limit, against
+/// the movers' constant-velocity predictions and the lethal cells.
+fn rollout(
+    start: Point2<f64>,
+    current: Vector2<f64>,
+    target: Vector2<f64>,
+    movers: &[MovingObstacle],
+    lethal: Option<&LethalCells<'_>>,
+    config: &AvoidConfig,
+) -> Rollout {
+    let steps = (config.horizon / config.step).ceil().max(1.0) as usize;
+    let dv_max = config.max_accel * config.step;
+    let (mut p, mut v) = (start, current);
+    let mut out = Rollout { clearance: f64::INFINITY, intrusion: 0.0, hits_static: false };
+    let mut account = |p: Point2<f64>, t: f64, out: &mut Rollout| {
+        for m in movers {
+            let gap = (p - (m.position + m.velocity * t)).norm() - m.radius - config.robot_radius;
+            out.clearance = out.clearance.min(gap);
+            if gap < config.margin {
+                let depth = config.margin - gap;
+                let overlap = if gap < 0.0 { 10.0 } else { 1.0 };
+                out.intrusion += overlap * depth * depth * config.step * (-t / TRUST_TIME).exp();
+            }
+        }
+    };
+    account(p, 0.0, &mut out);
+    for k in 1..=steps {
+        let t = k as f64 * config.step;
+        v += clamp_norm(target - v, dv_max);
+        p += v * config.step;
+        account(p, t, &mut out);
+        // Moving away from a wall the robot already touches is allowed; entering one is not.
+        if t <= config.static_horizon + 1e-9 && lethal.is_some_and(|l| l.lethal(p) && !l.lethal(start)) {
+            out.hits_static = true;
+            return out;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn walker(x: f64, y: f64, vx: f64, vy: f64) -> MovingObstacle {
+        MovingObstacle { position: Point2::new(x, y), velocity: Vector2::new(vx, vy), radius: 0.25 }
+    }
+
+    #[test]
+    fn keeps_the_wanted_velocity_when_nothing_is_near() {
+        let c = AvoidConfig::default();
+        let wanted = Vector2::new(0.5, 0.0);
+        let choice = choose_velocity(Point2::origin(), wanted, wanted, &[walker(0.0, 6.0, 1.0, 0.0)], None, &c).expect("ok");
+        assert_eq!(choice.velocity, wanted);
+        assert!(!choice.evasive);
+    }
+
+    #[test]
+    fn a_standing_robot_steps_aside_from_a_walker_coming_at_it() {
+        let c = AvoidConfig::default();
+        // A walker 2.5 m ahead walking straight at the robot at 1.2 m/s.
+        let movers = [walker(2.5, 0.0, -1.2, 0.0)];
+        let choice = choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &movers, None, &c).expect("ok");
+        assert!(choice.evasive);
+        assert!(choice.clearance > 0.15, "{choice:?}");
+        // It steps sideways, not backwards along the walker's line.
+        assert!(choice.velocity.y.abs() > 0.2, "{choice:?}");
+    }
+
+    #[test]
+    fn does_not_step_into_a_wall() {
+        let c = AvoidConfig::default();
+        // A wall of lethal cells along y >= 0.5 (grid of 0.1 m from (-5, -5), 100 x 100).
+        let cells: Vec<u8> = (0..100 * 100).map(|i| u8::from((i / 100) as f64 * 0.1 - 5.0 >= 0.5)).collect();
+        let lethal = LethalCells { cells: &cells, width: 100, height: 100, origin: Point2::new(-5.0, -5.0), resolution: 0.1 };
+        let movers = [walker(2.5, 0.0, -1.2, 0.0)];
+        let choice = choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &movers, Some(&lethal), &c).expect("ok");
+        assert!(choice.velocity.y < 0.0, "{choice:?}");
+    }
+
+    #[test]
+    fn bad_input_is_an_error_naming_it() {
+        let c = AvoidConfig::default();
+        let movers = [MovingObstacle { position: Point2::new(f64::NAN, 0.0), velocity: Vector2::zeros(), radius: 0.2 }];
+        let err = choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &movers, None, &c).unwrap_err();
+        assert!(err.to_string().contains("movers[0].x"), "{err}");
+        let bad = AvoidConfig { horizon: 0.0, ..c };
+        assert!(choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &[], None, &bad).is_err());
+        let short = [0u8; 3];
+        let lethal = LethalCells { cells: &short, width: 2, height: 2, origin: Point2::origin(), resolution: 0.1 };
+        assert!(choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &[], Some(&lethal), &c).is_err());
+    }
+}

@@ -1,0 +1,465 @@
+//! Bindings of navigation: the cost map, planning, goals, smoothing, path conflicts, frontiers,
+//! and the A* bench helpers.
+
+use std::cell::RefCell;
+
+use dynslam_core::nav::astar::{AStar, BinaryGrid};
+use dynslam_core::nav::frontier::{frontier_groups, next_frontier_goal, FrontierConfig};
+use dynslam_core::nav::testgrid::{generate, GridKind};
+use dynslam_core::nav::{
+    distance_to_path as core_distance_to_path, first_conflict as core_first_conflict, free_goal_near,
+    reachable_goal_near, resample, shortcut, DynamicFootprint, NavConfig, NavMap, UnknownPolicy,
+};
+use nalgebra::{Point2, Vector2};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::{convert, to_py_err, DynslamError};
+
+/// A (height, width) array from a row-major buffer.
+fn grid_array<'py, T: numpy::Element>(py: Python<'py>, data: Vec<T>, h: usize, w: usize) -> PyResult<Bound<'py, PyArray2<T>>> {
+    Array2::from_shape_vec((h, w), data)
+        .map(|a| a.into_pyarray(py))
+        .map_err(|e| DynslamError::new_err(format!("grid array: {e}")))
+}
+
+/// Cells (ix, iy) as an (n, 2) int64 array.
+fn cells_array<'py>(py: Python<'py>, cells: &[(usize, usize)]) -> Bound<'py, PyArray2<i64>> {
+    let flat: Vec<i64> = cells.iter().flat_map(|&(x, y)| [x as i64, y as i64]).collect();
+    Array2::from_shape_vec((cells.len(), 2), flat).unwrap_or_else(|_| Array2::zeros((0, 2))).into_pyarray(py)
+}
+
+/// Points from an (n, 2) float64 array.
+fn points(name: &str, array: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Point2<f64>>> {
+    let a = array.as_array();
+    if a.ncols() != 2 {
+        return Err(DynslamError::new_err(format!("{name} must have shape (n, 2), got {:?}", a.shape())));
+    }
+    Ok(a.rows().into_iter().map(|r| Point2::new(r[0], r[1])).collect())
+}
+
+fn xy(name: &str, value: &[f64]) -> PyResult<Point2<f64>> {
+    match value {
+        [x, y] => Ok(Point2::new(*x, *y)),
+        _ => Err(DynslamError::new_err(format!("{name} must have 2 elements [x, y], got {}", value.len()))),
+    }
+}
+
+fn unknown_policy(value: &Bound<'_, PyAny>) -> PyResult<UnknownPolicy> {
+    if let Ok(s) = value.extract::<String>() {
+        return UnknownPolicy::parse("nav.unknown", &s).map_err(to_py_err);
+    }
+    match value.extract::<f64>() {
+        Ok(c) => UnknownPolicy::parse("nav.unknown", &c.to_string()).map_err(to_py_err),
+        Err(_) => Err(DynslamError::new_err("nav.unknown must be \"free\", \"lethal\" or a cost in [0, 1]")),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn nav_config(
+    robot_radius: f64,
+    inflation_radius: f64,
+    cost_decay: f64,
+    cost_scale: f64,
+    unknown: &Bound<'_, PyAny>,
+    occupied_threshold: f64,
+    free_threshold: f64,
+) -> PyResult<NavConfig> {
+    let c = NavConfig {
+        robot_radius,
+        inflation_radius,
+        cost_decay,
+        cost_scale,
+        unknown: unknown_policy(unknown)?,
+        occupied_threshold,
+        free_threshold,
+    };
+    c.validate().map_err(to_py_err)?;
+    Ok(c)
+}
+
+/// The navigation cost map: inflated obstacles, unknown space per policy, dynamic objects;
+/// plans with A* (8-connected, octile, no corner cutting).
+#[pyclass(name = "NavMap", module = "dynslam._core")]
+pub struct PyNavMap {
+    map: NavMap,
+    planner: AStar,
+}
+
+fn build(
+    py: Python<'_>,
+    values: &PyReadonlyArray2<'_, i8>,
+    resolution: f64,
+    origin: Point2<f64>,
+    config: NavConfig,
+) -> PyResult<PyNavMap> {
+    let (h, w) = values.as_array().dim();
+    let data: Vec<i8> = match values.as_slice() {
+        Ok(s) => s.to_vec(),
+        Err(_) => values.as_array().iter().copied().collect(),
+    };
+    let map = py.detach(|| NavMap::from_classes(&data, w, h, resolution, origin, config)).map_err(to_py_err)?;
+    let planner = AStar::with_size(w, h);
+    Ok(PyNavMap { map, planner })
+}
+
+#[pymethods]
+impl PyNavMap {
+    /// The map of an `OccupancyGrid` (its cells classified by the grid's own thresholds).
+    #[new]
+    #[pyo3(signature = (
+        grid,
+        *,
+        robot_radius = 0.3,
+        inflation_radius = 0.8,
+        cost_decay = 5.0,
+        cost_scale = 5.0,
+        unknown = None,
+        occupied_threshold = 0.65,
+        free_threshold = 0.35,
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        grid: &Bound<'_, PyAny>,
+        robot_radius: f64,
+        inflation_radius: f64,
+        cost_decay: f64,
+        cost_scale: f64,
+        unknown: Option<&Bound<'_, PyAny>>,
+        occupied_threshold: f64,
+        free_threshold: f64,
+    ) -> PyResult<Self> {
+        let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
+        let unknown = unknown.unwrap_or(&default_unknown);
+        let config =
+            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold)?;
+        let not_grid = |_| DynslamError::new_err("grid must be an OccupancyGrid (classify(), resolution, origin)");
+        let values: PyReadonlyArray2<'_, i8> = grid.call_method0("classify").map_err(not_grid)?.extract().map_err(not_grid)?;
+        let resolution: f64 = grid.getattr("resolution").map_err(not_grid)?.extract().map_err(not_grid)?;
+        let (ox, oy): (f64, f64) = grid.getattr("origin").map_err(not_grid)?.extract().map_err(not_grid)?;
+        build(py, &values, resolution, Point2::new(ox, oy), config)
+    }
+
+    /// The map of raw ROS occupancy values: an int8 (height, width) array, row 0 at the bottom,
+    /// -1 unknown and 0..100 percent; `origin` is the lower-left corner of cell (0, 0).
+    #[staticmethod]
+    #[pyo3(signature = (
+        values,
+        resolution,
+        origin,
+        *,
+        robot_radius = 0.3,
+        inflation_radius = 0.8,
+        cost_decay = 5.0,
+        cost_scale = 5.0,
+        unknown = None,
+        occupied_threshold = 0.65,
+        free_threshold = 0.35,
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_classes(
+        py: Python<'_>,
+        values: PyReadonlyArray2<'_, i8>,
+        resolution: f64,
+        origin: Vec<f64>,
+        robot_radius: f64,
+        inflation_radius: f64,
+        cost_decay: f64,
+        cost_scale: f64,
+        unknown: Option<&Bound<'_, PyAny>>,
+        occupied_threshold: f64,
+        free_threshold: f64,
+    ) -> PyResult<Self> {
+        let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
+        let unknown = unknown.unwrap_or(&default_unknown);
+        let config =
+            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold)?;
+        build(py, &values, resolution, xy("origin", &origin)?, config)
+    }
+
+    /// Cost per cell (float32, (height, width)): 0..1 traversable, inf lethal.
+    fn costs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        grid_array(py, self.map.costs().to_vec(), self.map.height(), self.map.width())
+    }
+
+    /// Lethal cells (bool, (height, width)).
+    fn lethal<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<bool>>> {
+        grid_array(py, self.map.lethal_mask(), self.map.height(), self.map.width())
+    }
+
+    /// Distance (m, float32) from each cell centre to the nearest static obstacle (inf: none).
+    fn distances<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        grid_array(py, self.map.distances().to_vec(), self.map.height(), self.map.width())
+    }
+
+    /// Cell classes (int8): -1 unknown, 0 free, 100 occupied.
+    fn classes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i8>>> {
+        grid_array(py, self.map.classes().to_vec(), self.map.height(), self.map.width())
+    }
+
+    /// The parameters as a dict (`unknown` is "free", "lethal" or the cost).
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.map.config();
+        let d = PyDict::new(py);
+        d.set_item("robot_radius", c.robot_radius)?;
+        d.set_item("inflation_radius", c.inflation_radius)?;
+        d.set_item("cost_decay", c.cost_decay)?;
+        d.set_item("cost_scale", c.cost_scale)?;
+        match c.unknown {
+            UnknownPolicy::Free => d.set_item("unknown", "free")?,
+            UnknownPolicy::Lethal => d.set_item("unknown", "lethal")?,
+            UnknownPolicy::Cost(v) => d.set_item("unknown", v)?,
+        }
+        d.set_item("occupied_threshold", c.occupied_threshold)?;
+        d.set_item("free_threshold", c.free_threshold)?;
+        Ok(d)
+    }
+
+    /// World (x, y) of the lower-left corner of cell (0, 0).
+    #[getter]
+    fn origin(&self) -> (f64, f64) {
+        let o = self.map.origin();
+        (o.x, o.y)
+    }
+
+    /// Cell size in metres.
+    #[getter]
+    fn resolution(&self) -> f64 {
+        self.map.resolution()
+    }
+
+    /// (height, width) in cells.
+    #[getter]
+    fn shape(&self) -> (usize, usize) {
+        (self.map.height(), self.map.width())
+    }
+
+    /// Columns.
+    #[getter]
+    fn width(&self) -> usize {
+        self.map.width()
+    }
+
+    /// Rows.
+    #[getter]
+    fn height(&self) -> usize {
+        self.map.height()
+    }
+
+    /// The cell (ix, iy) holding (x, y), or None off the map.
+    fn world_to_cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        self.map.world_to_cell(Point2::new(x, y))
+    }
+
+    /// The world (x, y) of the centre of cell (ix, iy).
+    fn cell_to_world(&self, ix: usize, iy: usize) -> (f64, f64) {
+        let p = self.map.cell_to_world(ix, iy);
+        (p.x, p.y)
+    }
+
+    /// Whether the robot may stand at (x, y): on the map and not lethal.
+    fn is_free(&self, x: f64, y: f64) -> PyResult<bool> {
+        self.map.is_free(Point2::new(x, y)).map_err(to_py_err)
+    }
+
+    /// Replaces the dynamic objects: a list of (x, y, radius, vx, vy), each stamped at its
+    /// positions every `step` s up to `horizon` s. Returns the number of cells stamped.
+    #[pyo3(signature = (objects, horizon = 2.0, step = 0.25))]
+    fn set_dynamic_objects(&mut self, py: Python<'_>, objects: Vec<(f64, f64, f64, f64, f64)>, horizon: f64, step: f64) -> PyResult<usize> {
+        let fp: Vec<DynamicFootprint> = objects
+            .iter()
+            .map(|&(x, y, r, vx, vy)| DynamicFootprint::new(Point2::new(x, y), r, Vector2::new(vx, vy)))
+            .collect();
+        let map = &mut self.map;
+        py.detach(|| map.set_dynamic_objects(&fp, horizon, step)).map_err(to_py_err)
+    }
+
+    /// Removes every dynamic object.
+    fn clear_dynamic_objects(&mut self) {
+        self.map.clear_dynamic_objects();
+    }
+
+    /// The cheapest path from `start` (x, y) to `goal` (x, y), GIL released: a dict with
+    /// `path` ((n, 2) float64 cell centres), `cells` ((n, 2) int64), `cost` (m, weighted) and
+    /// `expanded`; None when the goal is lethal or unreachable.
+    fn plan<'py>(&mut self, py: Python<'py>, start: Vec<f64>, goal: Vec<f64>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let (s, g) = (xy("start", &start)?, xy("goal", &goal)?);
+        let (map, planner) = (&self.map, &mut self.planner);
+        let Some(plan) = py.detach(|| map.plan(planner, s, g)).map_err(to_py_err)? else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("path", convert::points_array(py, &plan.points))?;
+        d.set_item("cells", cells_array(py, &plan.cells))?;
+        d.set_item("cost", plan.cost)?;
+        d.set_item("expanded", plan.expanded)?;
+        Ok(Some(d))
+    }
+
+    /// The path ((n, 2) float64) with line-of-sight shortcuts that cross no lethal cell and add
+    /// at most `tolerance` relative cost, then resampled every `spacing` m if given.
+    #[pyo3(signature = (path, tolerance = 0.05, spacing = None))]
+    fn smooth<'py>(&self, py: Python<'py>, path: PyReadonlyArray2<'py, f64>, tolerance: f64, spacing: Option<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let pts = points("path", &path)?;
+        let map = &self.map;
+        let out = py
+            .detach(|| {
+                let s = shortcut(map, &pts, tolerance)?;
+                match spacing {
+                    Some(sp) => resample(&s, sp),
+                    None => Ok(s),
+                }
+            })
+            .map_err(to_py_err)?;
+        Ok(convert::points_array(py, &out))
+    }
+
+    /// (x, y) itself if free, else the centre of the nearest free cell within `max_radius` m
+    /// (and reachable from `from_xy` when given); None if there is none.
+    #[pyo3(signature = (x, y, max_radius = 1.0, from_xy = None))]
+    fn free_goal_near(&mut self, py: Python<'_>, x: f64, y: f64, max_radius: f64, from_xy: Option<Vec<f64>>) -> PyResult<Option<(f64, f64)>> {
+        let goal = Point2::new(x, y);
+        let from = from_xy.map(|f| xy("from_xy", &f)).transpose()?;
+        let (map, planner) = (&self.map, &mut self.planner);
+        let found = py
+            .detach(|| match from {
+                Some(f) => reachable_goal_near(map, planner, f, goal, max_radius),
+                None => free_goal_near(map, goal, max_radius),
+            })
+            .map_err(to_py_err)?;
+        Ok(found.map(|p| (p.x, p.y)))
+    }
+
+    /// The next exploration goal from `robot_xy`, GIL released: a dict with `target` (x, y),
+    /// `cell`, `score`, `gain` (m²), `travel_cost` (m), `group`, `groups` and `candidates`;
+    /// None when no reachable frontier group of `min_size` cells is left.
+    #[pyo3(signature = (robot_xy, min_size = 5, travel_weight = 1.0, sensor_range = 3.0))]
+    fn next_frontier_goal<'py>(
+        &mut self,
+        py: Python<'py>,
+        robot_xy: Vec<f64>,
+        min_size: usize,
+        travel_weight: f64,
+        sensor_range: f64,
+    ) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let robot = xy("robot_xy", &robot_xy)?;
+        let config = FrontierConfig { min_size, travel_weight, sensor_range };
+        let (map, planner) = (&self.map, &mut self.planner);
+        let Some(g) = py.detach(|| next_frontier_goal(map, planner, robot, &config)).map_err(to_py_err)? else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("target", (g.target.x, g.target.y))?;
+        d.set_item("cell", g.cell)?;
+        d.set_item("score", g.score)?;
+        d.set_item("gain", g.gain)?;
+        d.set_item("travel_cost", g.travel_cost)?;
+        d.set_item("group", g.group)?;
+        d.set_item("groups", g.groups)?;
+        d.set_item("candidates", g.candidates)?;
+        Ok(Some(d))
+    }
+
+    /// The frontier groups, for drawing: dicts with `cells` ((k, 2) float64 cell centres),
+    /// `size`, `centroid` (x, y) and `target` (x, y).
+    fn frontiers<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        let map = &self.map;
+        let groups = py.detach(|| frontier_groups(map));
+        groups
+            .iter()
+            .map(|g| {
+                let d = PyDict::new(py);
+                let pts: Vec<Point2<f64>> = g.cells.iter().map(|&(x, y)| map.cell_to_world(x, y)).collect();
+                let t = map.cell_to_world(g.target.0, g.target.1);
+                d.set_item("cells", convert::points_array(py, &pts))?;
+                d.set_item("size", g.size())?;
+                d.set_item("centroid", (g.centroid.x, g.centroid.y))?;
+                d.set_item("target", (t.x, t.y))?;
+                Ok(d)
+            })
+            .collect()
+    }
+
+    fn __repr__(&self) -> String {
+        let o = self.map.origin();
+        format!(
+            "NavMap(resolution={}, shape=({}, {}), origin=({:.3}, {:.3}), dynamic_cells={})",
+            self.map.resolution(),
+            self.map.height(),
+            self.map.width(),
+            o.x,
+            o.y,
+            self.map.dynamic_cell_count()
+        )
+    }
+}
+
+/// The first segment of `path[from_index:]` ((n, 2)) within `clearance` m of one of `centers`
+/// ((m, 2)): (object_index, path_index, distance), or None when the path ahead is clear.
+#[pyfunction]
+#[pyo3(signature = (path, from_index, centers, clearance = 0.5))]
+fn first_conflict(
+    path: PyReadonlyArray2<'_, f64>,
+    from_index: usize,
+    centers: PyReadonlyArray2<'_, f64>,
+    clearance: f64,
+) -> PyResult<Option<(usize, usize, f64)>> {
+    let p = points("path", &path)?;
+    let c = points("centers", &centers)?;
+    let hit = core_first_conflict(&p, from_index, &c, clearance).map_err(to_py_err)?;
+    Ok(hit.map(|h| (h.object, h.path_index, h.distance)))
+}
+
+/// Distance from (x, y) to `path[from_index:]` ((n, 2)): (distance, segment index), or None for
+/// an empty path.
+#[pyfunction]
+fn distance_to_path(path: PyReadonlyArray2<'_, f64>, from_index: usize, x: f64, y: f64) -> PyResult<Option<(f64, usize)>> {
+    let p = points("path", &path)?;
+    let d = core_distance_to_path(&p, from_index, Point2::new(x, y)).map_err(to_py_err)?;
+    Ok(d.map(|d| (d.distance, d.segment)))
+}
+
+thread_local! {
+    /// The planner of `astar_grid`, kept so that repeated queries reuse its buffers.
+    static GRID_PLANNER: RefCell<AStar> = RefCell::new(AStar::new());
+}
+
+/// A* on a binary grid (uint8 (height, width), non-zero blocked; unit/√2 steps, no corner
+/// cutting) from `start` (ix, iy) to `goal` (ix, iy), GIL released: (cost, cells (n, 2) int64
+/// of (ix, iy)), or None when unreachable.
+#[pyfunction]
+fn astar_grid<'py>(
+    py: Python<'py>,
+    blocked: PyReadonlyArray2<'py, u8>,
+    start: (usize, usize),
+    goal: (usize, usize),
+) -> PyResult<Option<(f64, Bound<'py, PyArray2<i64>>)>> {
+    let (h, w) = blocked.as_array().dim();
+    let cells = blocked.as_slice().map_err(|_| DynslamError::new_err("blocked must be a C-contiguous uint8 array"))?;
+    let grid = BinaryGrid::new(w, h, cells).map_err(to_py_err)?;
+    let found = py
+        .detach(|| GRID_PLANNER.with(|p| p.borrow_mut().search(&grid, start, goal)))
+        .map_err(to_py_err)?;
+    Ok(found.map(|p| (p.cost, cells_array(py, &p.cells))))
+}
+
+/// The benchmark grid `kind` ("open", "cluttered", "maze") of side `size`, from `seed`: uint8
+/// (size, size), 1 blocked. The corner query runs from (1, 1) to (size-2, size-2).
+#[pyfunction]
+fn bench_grid<'py>(py: Python<'py>, kind: &str, size: usize, seed: u64) -> PyResult<Bound<'py, PyArray2<u8>>> {
+    let kind = GridKind::parse(kind).map_err(to_py_err)?;
+    let cells = py.detach(|| generate(kind, size, seed)).map_err(to_py_err)?;
+    grid_array(py, cells, size, size)
+}
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyNavMap>()?;
+    m.add_function(wrap_pyfunction!(first_conflict, m)?)?;
+    m.add_function(wrap_pyfunction!(distance_to_path, m)?)?;
+    m.add_function(wrap_pyfunction!(astar_grid, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_grid, m)?)?;
+    Ok(())
+}

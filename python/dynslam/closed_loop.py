@@ -1,0 +1,443 @@
+"""The closed loop in the simulator: scan -> poses -> detection and tracking -> navigation map ->
+plan or re-plan -> velocity command, for a holonomic robot, with the metrics of each run.
+
+:func:`run` drives one run, exploring (active SLAM: frontier goals until none is reachable) or
+driving to a goal. Every cycle it fills a :class:`~dynslam.records.CycleRecord` for an optional
+visualiser and, at the end, returns a :class:`RunResult` whose :class:`RunMetrics` are measured
+against the simulator's ground truth: collisions with people, goal reached, time, path length
+against the shortest path in the static map, stops and re-plans, and the share of the reachable
+free space mapped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Literal, Sequence
+
+import numpy as np
+
+from dynslam import _core
+from dynslam.detection import Detector, DetectorConfig
+from dynslam.errors import DynslamError
+from dynslam.mapping import dynamic_mask
+from dynslam.navigation import Navigator, NavigationConfig, compose
+from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord, RunRecord
+from dynslam.sim import load_simulator, to_scan
+from dynslam.slam import Slam
+
+__all__ = ["ClosedLoopConfig", "RunMetrics", "RunResult", "StaticTruth", "run"]
+
+#: Footprint radius (m) of a person in the collision metric: legs or body of 0.22 m with swing.
+PERSON_RADIUS = 0.25
+#: Footprints closer than this (m) count as a collision, as the issue defines it.
+COLLISION_GAP = 0.1
+
+
+@dataclass
+class ClosedLoopConfig:
+    """One closed-loop run in the simulator."""
+
+    #: Built-in scenario name or world file; its sensor pose is the robot's start.
+    scenario: str = "demo-hall"
+    #: Seed of the scenario's movers and noise.
+    seed: int = 0
+    #: "explore" (frontier goals until none is reachable) or "goal" (drive to ``goal``).
+    mode: Literal["explore", "goal"] = "explore"
+    #: Goal (x, y) in the world frame for ``mode = "goal"``.
+    goal: tuple[float, float] | None = None
+    #: Simulated seconds after which the run gives up.
+    max_time: float = 240.0
+    #: Poses from the embedded SLAM (True) or the simulator's exact ones (False).
+    use_slam: bool = True
+    #: Relative standard deviation of the wheel odometry SLAM gets (per unit distance).
+    odometry_noise: float = 0.02
+    #: Occupancy grid resolution (m).
+    resolution: float = 0.05
+    #: Navigation parameters.
+    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+    #: Detector parameters.
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+
+
+@dataclass
+class RunMetrics:
+    """What one run achieved, measured against ground truth."""
+
+    scenario: str
+    seed: int
+    mode: str
+    #: Cycles run and simulated seconds.
+    cycles: int
+    time_s: float
+    #: Collision episodes: a person's footprint (a disc of 0.25 m) or a cart's (its box) closer
+    #: than 0.1 m to the robot's.
+    collisions: int
+    #: Smallest gap (m) between the robot's footprint and any mover's over the run.
+    min_mover_gap: float
+    #: Smallest gap (m) between the robot's footprint and static structure.
+    min_static_gap: float
+    #: Goal mode: whether the robot reached the goal, and when (simulated s).
+    goal_reached: bool | None
+    time_to_goal_s: float | None
+    #: Goal mode: whether a path exists in the static map at all.
+    path_exists: bool | None
+    #: Distance the robot drove (m), and the shortest path in the static map (goal mode).
+    path_length: float
+    shortest_path_length: float | None
+    #: path_length / shortest_path_length (goal mode).
+    path_ratio: float | None
+    #: Stops by the 0.5 m rule, and re-plans by reason.
+    stops: int
+    replans: dict[str, int]
+    #: Cycles in which the velocity check overrode the path follower.
+    evasive_cycles: int
+    #: Explore mode: share of the reachable free space known in the final map, and whether
+    #: exploration ended because no reachable frontier was left.
+    coverage: float | None
+    exploration_complete: bool | None
+    #: Mean and 95th percentile of the cycle time (ms), everything but visualisation.
+    ms_per_cycle: float
+    ms_per_cycle_p95: float
+    #: Root mean square error of the estimated robot position (m).
+    pose_rmse: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """The metrics as plain data."""
+        return asdict(self)
+
+
+@dataclass
+class RunResult:
+    """The metrics of a run and what the summary picture needs."""
+
+    metrics: RunMetrics
+    record: RunRecord
+
+
+class StaticTruth:
+    """The static world as the simulator knows it, on a 0.1 m grid: clearance, the shortest
+    path, and the free space a robot of ``robot_radius`` can reach from ``start``."""
+
+    RESOLUTION = 0.1
+
+    def __init__(self, sim: _core.Simulator, start: np.ndarray, robot_radius: float) -> None:
+        bounds = sim.static_bounds()
+        if bounds is None:
+            raise DynslamError(f"scenario {sim.name}: no static world to navigate in")
+        res = self.RESOLUTION
+        x0, y0, x1, y1 = bounds[0] - 1.0, bounds[1] - 1.0, bounds[2] + 1.0, bounds[3] + 1.0
+        self.origin = (x0, y0)
+        self.width = int(math.ceil((x1 - x0) / res))
+        self.height = int(math.ceil((y1 - y0) / res))
+        self.clearance = sim.static_clearance(self.origin, self.width, self.height, res)
+        self.robot_radius = robot_radius
+        self.start = (float(start[0]), float(start[1]))
+        self.reachable = self._flood(self.clearance > robot_radius, self._cell(*self.start))
+
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        ix = int(math.floor((x - self.origin[0]) / self.RESOLUTION))
+        iy = int(math.floor((y - self.origin[1]) / self.RESOLUTION))
+        return (min(max(ix, 0), self.width - 1), min(max(iy, 0), self.height - 1))
+
+    def clearance_at(self, x: float, y: float) -> float:
+        """Distance (m) from (x, y) to the nearest static obstacle, to the grid's 0.1 m."""
+        ix, iy = self._cell(x, y)
+        return float(self.clearance[iy, ix])
+
+    @staticmethod
+    def _flood(free: np.ndarray, seed: tuple[int, int]) -> np.ndarray:
+        """Cells of ``free`` 4-connected to ``seed`` (a breadth-first fill)."""
+        from collections import deque
+
+        h, w = free.shape
+        out = np.zeros_like(free, dtype=bool)
+        ix, iy = seed
+        if not free[iy, ix]:
+            return out
+        out[iy, ix] = True
+        queue = deque([(ix, iy)])
+        while queue:
+            x, y = queue.popleft()
+            for nx, ny in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
+                if 0 <= nx < w and 0 <= ny < h and free[ny, nx] and not out[ny, nx]:
+                    out[ny, nx] = True
+                    queue.append((nx, ny))
+        return out
+
+    def shortest_path_length(self, start: Sequence[float], goal: Sequence[float]) -> float | None:
+        """Length (m) of the shortest path for the robot from ``start`` to ``goal`` in the static
+        map (A* on this grid, then line-of-sight shortcuts), or None when there is none."""
+        classes = np.where(self.clearance <= self.RESOLUTION * 0.71, 100, 0).astype(np.int8)
+        nav = _core.NavMap.from_classes(
+            classes, self.RESOLUTION, list(self.origin), robot_radius=self.robot_radius,
+            inflation_radius=self.robot_radius, cost_scale=0.0, unknown="lethal",
+        )
+        plan = nav.plan([float(start[0]), float(start[1])], [float(goal[0]), float(goal[1])])
+        if plan is None:
+            return None
+        path = nav.smooth(plan["path"], 0.0)
+        return float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
+
+    def coverage(self, grid: GridSnapshot) -> float:
+        """Share of the reachable free space that ``grid`` knows (free or occupied)."""
+        ys, xs = np.nonzero(self.reachable)
+        if len(xs) == 0:
+            return 0.0
+        wx = self.origin[0] + (xs + 0.5) * self.RESOLUTION
+        wy = self.origin[1] + (ys + 0.5) * self.RESOLUTION
+        gx = np.floor((wx - grid.origin[0]) / grid.resolution).astype(np.int64)
+        gy = np.floor((wy - grid.origin[1]) / grid.resolution).astype(np.int64)
+        h, w = grid.cells.shape
+        inside = (gx >= 0) & (gx < w) & (gy >= 0) & (gy < h)
+        known = np.zeros(len(xs), dtype=bool)
+        known[inside] = grid.cells[gy[inside], gx[inside]] != -1
+        return float(known.mean())
+
+
+class _Odometry:
+    """Wheel odometry: the commanded body-frame motion with a seeded relative error."""
+
+    def __init__(self, noise: float, seed: int) -> None:
+        self.pose = np.zeros(3)
+        self.noise = noise
+        self.rng = np.random.default_rng(seed + 7919)
+
+    def advance(self, vx: float, vy: float, omega: float, dt: float) -> None:
+        scale = 1.0 + self.noise * self.rng.standard_normal(3)
+        step = np.array([vx * dt, vy * dt, omega * dt]) * scale
+        self.pose = compose(self.pose, step)
+
+
+def _footprint_gap(mover: dict, size: tuple[float, float] | None, robot: np.ndarray, robot_radius: float) -> float:
+    """Gap (m) between the robot's disc and a mover's footprint: a person's disc of
+    PERSON_RADIUS, or a cart's box of ``size`` (length, width) along its heading."""
+    x, y, theta = mover["pose"]
+    dx, dy = robot[0] - x, robot[1] - y
+    if size is None:
+        return math.hypot(dx, dy) - PERSON_RADIUS - robot_radius
+    c, s = math.cos(theta), math.sin(theta)
+    along, across = c * dx + s * dy, -s * dx + c * dy
+    ox = max(abs(along) - size[0] / 2.0, 0.0)
+    oy = max(abs(across) - size[1] / 2.0, 0.0)
+    return math.hypot(ox, oy) - robot_radius
+
+
+def run(
+    config: ClosedLoopConfig,
+    on_cycle: Callable[[CycleRecord], None] | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Runs the closed loop until the goal is reached, exploration is complete or
+    ``config.max_time`` has passed. ``on_cycle`` receives every cycle's record (a visualiser),
+    ``progress`` the simulated seconds done."""
+    nav_cfg = config.navigation
+    if config.mode not in ("explore", "goal"):
+        raise DynslamError(f"mode must be 'explore' or 'goal', got {config.mode!r}")
+    if config.mode == "goal" and config.goal is None:
+        raise DynslamError("mode 'goal' needs a goal (x, y)")
+    if not (math.isfinite(config.max_time) and config.max_time > 0):
+        raise DynslamError(f"max_time must be a positive number of seconds, got {config.max_time}")
+    sim = load_simulator(config.scenario, config.seed)
+    angles = sim.angles
+    kinds = sim.mover_kinds()
+    spec_movers = json.loads(sim.spec_json()).get("movers", [])
+    cart_sizes = {
+        i: (float(m["size"][0]), float(m["size"][1])) for i, m in enumerate(spec_movers) if kinds[i] == "cart"
+    }
+    dt = sim.interval
+    start = np.array(_start_pose(sim), dtype=np.float64)
+    sim.set_pose([float(v) for v in start])
+    truth = StaticTruth(sim, start, nav_cfg.robot_radius)
+    goal = None if config.goal is None else (float(config.goal[0]), float(config.goal[1]))
+    if goal is not None and not all(math.isfinite(v) for v in goal):
+        raise DynslamError(f"goal must be finite, got {config.goal}")
+
+    slam = Slam() if config.use_slam else None
+    detector = Detector(config.detector)
+    grid = _core.OccupancyGrid(config.resolution, max_free_range=nav_cfg.sensor_range + 1.0)
+    navigator = Navigator(nav_cfg, mode=config.mode, goal=goal)
+    odometry = _Odometry(config.odometry_noise, config.seed)
+
+    velocity = np.zeros(2)  # commanded world-frame velocity after the acceleration limit
+    trajectory: list[np.ndarray] = []
+    true_trajectory: list[np.ndarray] = []
+    mover_tracks: dict[int, list[tuple[float, float]]] = {}
+    object_centers: list[tuple[float, float]] = []
+    object_tracks: list[int] = []
+    cycle_ms: list[float] = []
+    collisions = 0
+    in_contact: set[int] = set()
+    min_mover_gap = math.inf
+    min_static_gap = math.inf
+    goal_time: float | None = None
+    evasive_cycles = 0
+    path_length = 0.0
+    grid_dirty_since = -math.inf
+    snapshot: GridSnapshot | None = None
+    index = 0
+    stamp = 0.0
+
+    while True:
+        s = sim.step()
+        stamp = s.stamp
+        t0 = time.perf_counter()
+        scan = to_scan(sim, s, angles)
+        true_pose = np.asarray(s.pose, dtype=np.float64)
+        if slam is not None:
+            local = slam.update(scan, odometry=odometry.pose.copy())
+            pose = compose(start, local)
+        else:
+            pose = true_pose
+        objects = detector.update(scan, pose)
+        mask = dynamic_mask(scan, pose, objects)
+        mask[detector.moving_beams()] = True
+        # No-return beams carve no free space: a dropped return in front of a wall would clear
+        # the cells behind it, and the frontiers there could never be reached.
+        ranges = np.where(scan.valid, scan.ranges, np.nan)
+        grid.integrate(ranges, angles, [float(v) for v in pose], scan.range_min, scan.range_max, exclude=mask)
+        map_rebuilt = False
+        if stamp - grid_dirty_since >= nav_cfg.map_period:
+            navigator.set_map(grid)
+            grid_dirty_since = stamp
+            map_rebuilt = True
+        tracks = {t["id"]: t for t in detector.tracks()}
+        step = navigator.step(pose, velocity, objects, tracks, stamp)
+        # The acceleration limit of the platform, then the body-frame twist the robot executes.
+        dv = np.asarray(step.velocity) - velocity
+        limit = nav_cfg.max_accel * dt
+        norm = float(np.hypot(*dv))
+        if norm > limit:
+            dv *= limit / norm
+        velocity = velocity + dv
+        c, si = math.cos(pose[2]), math.sin(pose[2])
+        body = (c * velocity[0] + si * velocity[1], -si * velocity[0] + c * velocity[1])
+        elapsed_ms = (time.perf_counter() - t0) * 1000.0
+        cycle_ms.append(elapsed_ms)
+
+        # Ground-truth bookkeeping (not part of the cycle time).
+        trajectory.append(pose.copy())
+        true_trajectory.append(true_pose.copy())
+        if len(true_trajectory) > 1:
+            path_length += float(np.hypot(*(true_trajectory[-1][:2] - true_trajectory[-2][:2])))
+        movers_now = []
+        touching: set[int] = set()
+        for m in s.movers:
+            x, y = m["pose"][0], m["pose"][1]
+            size = cart_sizes.get(int(m["id"]))
+            r = PERSON_RADIUS if size is None else 0.5 * math.hypot(*size)
+            movers_now.append((int(m["id"]), float(x), float(y), r))
+            if m["speed"] > 0 or m["id"] not in mover_tracks:
+                mover_tracks.setdefault(int(m["id"]), []).append((float(x), float(y)))
+            gap = _footprint_gap(m, size, true_pose, nav_cfg.robot_radius)
+            min_mover_gap = min(min_mover_gap, gap)
+            if gap < COLLISION_GAP:
+                touching.add(int(m["id"]))
+        collisions += len(touching - in_contact)
+        in_contact = touching
+        min_static_gap = min(min_static_gap, truth.clearance_at(true_pose[0], true_pose[1]) - nav_cfg.robot_radius)
+        for o in objects:
+            object_centers.append(o.center)
+            object_tracks.append(-1 if o.track is None else o.track)
+        evasive_cycles += step.evasive
+        if goal is not None and goal_time is None and math.hypot(true_pose[0] - goal[0], true_pose[1] - goal[1]) <= nav_cfg.goal_tolerance:
+            goal_time = stamp
+
+        if on_cycle is not None:
+            if map_rebuilt:
+                snapshot = GridSnapshot(grid.classify(), grid.origin, grid.resolution)
+            points = scan.points_global(pose)
+            valid = np.flatnonzero(scan.valid)
+            on_cycle(
+                CycleRecord(
+                    index=index,
+                    stamp=stamp,
+                    pose=tuple(float(v) for v in pose),
+                    true_pose=tuple(float(v) for v in true_pose),
+                    points=points,
+                    dynamic=mask[valid],
+                    objects=[
+                        ObjectRecord(center=o.center, bbox=o.bbox, track=o.track, velocity=o.velocity) for o in objects
+                    ],
+                    predictions=detector.predictions(nav_cfg.prediction_horizon, nav_cfg.prediction_step),
+                    path=step.path,
+                    replan=step.replan,
+                    stopped=step.stopped,
+                    evasive=step.evasive,
+                    goal=navigator.goal,
+                    command=(float(velocity[0]), float(velocity[1]), 0.0),
+                    grid=snapshot if map_rebuilt else None,
+                    cycle_ms=elapsed_ms,
+                    movers=movers_now,
+                    robot_radius=nav_cfg.robot_radius,
+                )
+            )
+        if progress is not None:
+            progress(stamp)
+
+        index += 1
+        done = (config.mode == "goal" and goal_time is not None) or navigator.finished
+        if done or stamp + dt > config.max_time:
+            break
+        sim.command(body[0], body[1], 0.0, dt)
+        odometry.advance(body[0], body[1], 0.0, dt)
+
+    final = GridSnapshot(grid.classify(), grid.origin, grid.resolution)
+    shortest = None
+    path_exists = None
+    if goal is not None:
+        shortest = truth.shortest_path_length(start[:2], goal)
+        path_exists = shortest is not None
+    coverage = truth.coverage(final) if config.mode == "explore" else None
+    est = np.array(trajectory)
+    tru = np.array(true_trajectory)
+    rmse = float(np.sqrt(np.mean(np.sum((est[:, :2] - tru[:, :2]) ** 2, axis=1))))
+    metrics = RunMetrics(
+        scenario=str(config.scenario),
+        seed=config.seed,
+        mode=config.mode,
+        cycles=index,
+        time_s=stamp,
+        collisions=collisions,
+        min_mover_gap=min_mover_gap,
+        min_static_gap=min_static_gap,
+        goal_reached=None if goal is None else goal_time is not None,
+        time_to_goal_s=goal_time,
+        path_exists=path_exists,
+        path_length=path_length,
+        shortest_path_length=shortest,
+        path_ratio=None if not shortest or goal_time is None else path_length / shortest,
+        stops=navigator.stops,
+        replans=dict(navigator.replans),
+        evasive_cycles=evasive_cycles,
+        coverage=coverage,
+        exploration_complete=navigator.finished if config.mode == "explore" else None,
+        ms_per_cycle=float(np.mean(cycle_ms)),
+        ms_per_cycle_p95=float(np.percentile(cycle_ms, 95)),
+        pose_rmse=rmse,
+    )
+    record = RunRecord(
+        grid=final,
+        trajectory=est,
+        true_trajectory=tru,
+        mover_tracks={k: np.array(v) for k, v in mover_tracks.items()},
+        object_centers=np.array(object_centers, dtype=np.float64).reshape(-1, 2),
+        object_tracks=np.array(object_tracks, dtype=np.int64),
+        goals=list(navigator.goal_history),
+        stops=list(navigator.stop_points),
+        metrics=metrics.to_dict(),
+        title=f"{config.scenario} seed {config.seed}: {config.mode}",
+    )
+    return RunResult(metrics=metrics, record=record)
+
+
+def _start_pose(sim: _core.Simulator) -> tuple[float, float, float]:
+    """The scenario's sensor pose, or the start of its scripted sensor path."""
+    sensor = json.loads(sim.spec_json()).get("sensor", {})
+    path = sensor.get("path") or []
+    if len(path) >= 1:
+        return (float(path[0][0]), float(path[0][1]), 0.0)
+    pose = sensor.get("pose", [0.0, 0.0, 0.0])
+    return (float(pose[0]), float(pose[1]), float(pose[2]))

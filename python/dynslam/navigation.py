@@ -1,0 +1,423 @@
+"""Navigation among moving people: the navigation map, plans and re-plans, the paper's rules and
+the velocity the robot is given, one cycle at a time.
+
+The searching is in the Rust core (:class:`dynslam._core.NavMap`: inflation by a distance
+transform, dynamic objects and their predicted motion, grid A*, path smoothing, frontiers, free
+goals; :func:`dynslam._core.choose_velocity`: the check against predicted movers). This module
+holds the decisions:
+
+- **Plan** when there is no path, when the goal changes, every ``replan_period`` seconds as the
+  map grows, and when the path ahead crosses a lethal cell.
+- **The 0.5 m rule** (the paper's): when a dynamic object's centre is within ``stop_clearance``
+  of the path still ahead, stop and plan anew from the current pose; the new plan keeps clear of
+  the object's footprint and predicted motion. While no clear path exists the robot waits.
+- **The blocked-goal rule**: when an object stands on the goal, drive to the nearest free cell
+  around it that can be reached, and back to the goal once it is free.
+- **Active SLAM**: in exploration the goal is the frontier with the best expected new area
+  against travel cost; exploration ends when no reachable frontier is left.
+- **Following**: a holonomic pure-pursuit on the smoothed path, slowing for the goal, then the
+  velocity check, which may step aside from a person walking at the robot.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Literal, Mapping, Sequence
+
+import numpy as np
+
+from dynslam import _core
+from dynslam.detection import DynamicObject
+
+__all__ = ["NavStep", "NavigationConfig", "Navigator", "compose"]
+
+
+def compose(a: np.ndarray | Sequence[float], b: np.ndarray | Sequence[float]) -> np.ndarray:
+    """The SE(2) pose ``a ∘ b``: ``b`` expressed in ``a``'s frame, in ``a``'s parent frame."""
+    ax, ay, at = (float(v) for v in a)
+    bx, by, bt = (float(v) for v in b)
+    c, s = math.cos(at), math.sin(at)
+    theta = math.atan2(math.sin(at + bt), math.cos(at + bt))
+    return np.array([ax + c * bx - s * by, ay + s * bx + c * by, theta])
+
+
+@dataclass
+class NavigationConfig:
+    """Parameters of navigation. The defaults suit a 0.6 m holonomic platform among walkers."""
+
+    #: Radius of the robot's footprint (m).
+    robot_radius: float = 0.3
+    #: Distance from obstacles out to which cells cost more (m).
+    inflation_radius: float = 0.8
+    #: Cruising speed (m/s) on a path, and acceleration (m/s²) of the platform.
+    max_speed: float = 0.6
+    max_accel: float = 1.0
+    #: Top speed (m/s) the velocity check may use to step out of a walker's way: walkers go
+    #: 0.8-1.5 m/s, and one that catches up from behind cannot be escaped at cruising speed.
+    evade_speed: float = 1.0
+    #: Pure-pursuit lookahead (m).
+    lookahead: float = 0.6
+    #: Distance (m) at which a goal counts as reached.
+    goal_tolerance: float = 0.3
+    #: The paper's rule: an object this close (m) to the path ahead stops the robot.
+    stop_clearance: float = 0.5
+    #: How far ahead in time (s) objects' predicted motion enters the map, and its step.
+    prediction_horizon: float = 2.0
+    prediction_step: float = 0.25
+    #: Footprint radius (m) given to a detected object: half its box diagonal, within these.
+    min_object_radius: float = 0.3
+    max_object_radius: float = 0.8
+    #: Seconds between plans as the map grows, and between rebuilds of the navigation map.
+    replan_period: float = 2.0
+    map_period: float = 0.5
+    #: How far (m) from a blocked goal a free one may be chosen.
+    blocked_goal_radius: float = 1.5
+    #: Cost of unknown cells in [0, 1] ("free" and "lethal" also allowed): paths may cross
+    #: unknown space, which is where an exploring robot must go.
+    unknown_cost: float | str = 0.5
+    #: Frontier groups smaller than this many cells are ignored.
+    frontier_min_size: int = 8
+    #: Weight of travel cost (m) against expected new area (m²) when choosing a frontier.
+    frontier_travel_weight: float = 1.0
+    #: Range (m) within which the lidar is expected to map a frontier's surroundings.
+    sensor_range: float = 4.0
+    #: Seconds between checks that the current frontier goal is still a frontier.
+    goal_check_period: float = 1.0
+    #: Checks in a row that find no reachable frontier before exploration ends (a person in a
+    #: doorway can hide one for a moment).
+    finish_checks: int = 3
+    #: Unknown space (m) added around the map so that its edge is a frontier and goals beyond
+    #: it can be planned to.
+    map_padding: float = 1.0
+    #: Gap (m) the velocity check keeps from movers over its horizon (s).
+    avoid_margin: float = 0.25
+    avoid_horizon: float = 3.0
+    #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
+    speed_berth: float = 0.3
+
+
+@dataclass
+class NavStep:
+    """What :meth:`Navigator.step` decided."""
+
+    #: Velocity to command (vx, vy) in m/s, world frame.
+    velocity: tuple[float, float]
+    #: The path followed (n, 2), or None.
+    path: np.ndarray | None
+    #: Why a plan was made in this cycle, or None.
+    replan: str | None
+    #: Whether the 0.5 m rule holds the robot.
+    stopped: bool
+    #: Whether the velocity check overrode the path follower.
+    evasive: bool
+
+
+@dataclass
+class _Obstacle:
+    x: float
+    y: float
+    radius: float
+    vx: float
+    vy: float
+
+
+class Navigator:
+    """The navigation decisions of one robot, fed once a cycle."""
+
+    def __init__(
+        self,
+        config: NavigationConfig | None = None,
+        mode: Literal["explore", "goal"] = "goal",
+        goal: tuple[float, float] | None = None,
+    ) -> None:
+        self.config = config or NavigationConfig()
+        self.mode = mode
+        #: The goal asked for (goal mode) and the goal driven to now.
+        self.target_goal = goal
+        self.goal: tuple[float, float] | None = goal
+        #: Whether exploration is over (no reachable frontier left).
+        self.finished = False
+        #: Stops by the 0.5 m rule, re-plans by reason, goals in order, stop positions.
+        self.stops = 0
+        self.replans: Counter[str] = Counter()
+        self.goal_history: list[tuple[float, float]] = [] if goal is None else [goal]
+        self.stop_points: list[tuple[float, float]] = []
+        self._map: Any = None
+        self._static_lethal: np.ndarray | None = None
+        self._path: np.ndarray | None = None
+        self._index = 0
+        self._last_plan = -math.inf
+        self._last_goal_check = -math.inf
+        self._no_frontier = 0
+        self._held = False
+        self._planned_once = False
+        self._frontier_cells: np.ndarray | None = None
+
+    # --- the map ---------------------------------------------------------------------------
+
+    def set_map(self, grid: Any, extra_points: Sequence[tuple[float, float]] = ()) -> None:
+        """Builds the navigation map from an occupancy grid (``classify()``, ``origin``,
+        ``resolution``), padded with unknown space by ``map_padding`` and so as to hold
+        ``extra_points`` and the goal."""
+        cfg = self.config
+        cells = grid.classify()
+        res = float(grid.resolution)
+        ox, oy = grid.origin
+        h, w = cells.shape
+        xs = [ox, ox + w * res]
+        ys = [oy, oy + h * res]
+        for p in [*extra_points, *([self.target_goal] if self.target_goal else [])]:
+            xs.append(p[0])
+            ys.append(p[1])
+        pad = cfg.map_padding
+        x0 = math.floor((min(xs) - pad - ox) / res)
+        y0 = math.floor((min(ys) - pad - oy) / res)
+        x1 = math.ceil((max(xs) + pad - ox) / res)
+        y1 = math.ceil((max(ys) + pad - oy) / res)
+        left, bottom = -x0, -y0
+        padded = np.pad(cells, ((bottom, y1 - h), (left, x1 - w)), constant_values=-1)
+        origin = [ox - left * res, oy - bottom * res]
+        self._map = _core.NavMap.from_classes(
+            np.ascontiguousarray(padded, dtype=np.int8),
+            res,
+            origin,
+            robot_radius=cfg.robot_radius,
+            inflation_radius=cfg.inflation_radius,
+            unknown=cfg.unknown_cost,
+        )
+        self._static_lethal = np.ascontiguousarray(self._map.lethal(), dtype=np.uint8)
+        self._frontier_cells = None
+
+    @property
+    def nav_map(self) -> Any:
+        """The current :class:`dynslam._core.NavMap`, or None before the first map."""
+        return self._map
+
+    # --- one cycle -------------------------------------------------------------------------
+
+    def step(
+        self,
+        pose: np.ndarray | Sequence[float],
+        velocity: np.ndarray | Sequence[float],
+        objects: Sequence[DynamicObject],
+        tracks: Mapping[int, Mapping[str, Any]],
+        now: float,
+    ) -> NavStep:
+        """One decision: ``pose`` (x, y, theta) and ``velocity`` (vx, vy) of the robot now, the
+        objects detected in this cycle and the tracker's live tracks (by id)."""
+        cfg = self.config
+        here = (float(pose[0]), float(pose[1]))
+        current = (float(velocity[0]), float(velocity[1]))
+        if self._map is None or self.finished:
+            return NavStep((0.0, 0.0), self._path, None, False, False)
+        obstacles = self._obstacles(objects, tracks)
+        self._map.set_dynamic_objects(
+            [(o.x, o.y, o.radius, o.vx, o.vy) for o in obstacles], cfg.prediction_horizon, cfg.prediction_step
+        )
+        replan = self._choose_goal(here, now)
+        if self.goal is None:
+            return self._finish_step(here, current, (0.0, 0.0), obstacles, replan, False)
+
+        stopped = False
+        centers = np.array([[o.x, o.y] for o in obstacles], dtype=np.float64).reshape(-1, 2)
+        if self._path is not None and len(centers):
+            hit = _core.first_conflict(self._path, self._index, centers, cfg.stop_clearance)
+            if hit is not None:
+                stopped = True
+                if not self._held:
+                    self.stops += 1
+                    self.stop_points.append(here)
+                replan = replan or "object"
+        if replan is None:
+            if self._path is None:
+                replan = "blocked" if self._planned_once else "start"
+            elif now - self._last_plan >= cfg.replan_period:
+                replan = "map"
+            elif self._path_blocked():
+                replan = "blocked"
+        if replan is not None:
+            self._plan(here, now)
+            self.replans[replan] += 1
+            if stopped and self._path is not None:
+                # Stay stopped while the new path still passes the object within the clearance.
+                stopped = _core.first_conflict(self._path, 0, centers, cfg.stop_clearance) is not None
+        self._held = stopped
+        if stopped or self._path is None:
+            wanted = (0.0, 0.0)
+        else:
+            wanted = self._follow(here)
+        return self._finish_step(here, current, wanted, obstacles, replan, stopped)
+
+    # --- pieces ----------------------------------------------------------------------------
+
+    def _obstacles(self, objects: Sequence[DynamicObject], tracks: Mapping[int, Mapping[str, Any]]) -> list[_Obstacle]:
+        """Objects seen now (moving at their track's velocity once the track is confirmed) and
+        confirmed tracks not seen now (coasting at their prediction until the tracker drops
+        them). The velocity is used from confirmation on, before it has settled enough to be
+        reported: a cart at 2 m/s cannot be taken for standing still for 0.4 s."""
+        cfg = self.config
+        out = []
+        seen = set()
+        for o in objects:
+            xmin, ymin, xmax, ymax = o.bbox
+            radius = min(max(0.5 * math.hypot(xmax - xmin, ymax - ymin), cfg.min_object_radius), cfg.max_object_radius)
+            track = tracks.get(o.track) if o.track is not None else None
+            vx, vy = (0.0, 0.0)
+            if track is not None and track.get("confirmed"):
+                vx, vy = track["velocity"]
+            if o.track is not None:
+                seen.add(o.track)
+            out.append(_Obstacle(o.center[0], o.center[1], radius, vx, vy))
+        for tid, t in tracks.items():
+            if tid in seen or not t.get("confirmed"):
+                continue
+            vx, vy = t["velocity"]
+            out.append(_Obstacle(t["position"][0], t["position"][1], cfg.min_object_radius + 0.1, vx, vy))
+        return out
+
+    def _choose_goal(self, here: tuple[float, float], now: float) -> str | None:
+        cfg = self.config
+        if self.mode == "goal":
+            assert self.target_goal is not None
+            wanted = self.target_goal
+            if not self._map.is_free(*wanted):
+                alt = self._map.free_goal_near(wanted[0], wanted[1], cfg.blocked_goal_radius, list(here))
+                wanted = alt if alt is not None else wanted
+            if self.goal is None or math.dist(wanted, self.goal) > 1e-6:
+                changed = self.goal is not None
+                self.goal = (float(wanted[0]), float(wanted[1]))
+                self.goal_history.append(self.goal)
+                return "goal" if changed else None
+            return None
+        # Exploration: a new frontier goal when there is none (checked every goal_check_period),
+        # when the robot reached it, or when it is no longer next to unknown space.
+        due = now - self._last_goal_check >= cfg.goal_check_period
+        reached = self.goal is not None and math.dist(here, self.goal) <= max(cfg.goal_tolerance, 0.5)
+        if self.goal is None:
+            if not due:
+                return None
+        elif not reached and not (due and not self._still_frontier(self.goal)):
+            return None
+        self._last_goal_check = now
+        start = here
+        if not self._map.is_free(*here):
+            # Inside an object's footprint or an inflated wall: search from where the robot
+            # will step to, or the search finds nothing and exploration would seem over.
+            near = self._map.free_goal_near(here[0], here[1], 1.0)
+            if near is None:
+                return None
+            start = near
+        found = self._map.next_frontier_goal(
+            list(start),
+            min_size=cfg.frontier_min_size,
+            travel_weight=cfg.frontier_travel_weight,
+            sensor_range=cfg.sensor_range,
+        )
+        if found is None:
+            self._no_frontier += 1
+            if self._no_frontier >= cfg.finish_checks:
+                self.finished = True
+                self.goal = None
+                self._path = None
+            elif reached:
+                self.goal = None
+                self._path = None
+            return None
+        self._no_frontier = 0
+        target = (float(found["target"][0]), float(found["target"][1]))
+        self.goal = target
+        self.goal_history.append(target)
+        return "goal"
+
+    def _still_frontier(self, goal: tuple[float, float]) -> bool:
+        if self._frontier_cells is None:
+            groups = self._map.frontiers()
+            cells = [g["cells"] for g in groups if g["size"] >= self.config.frontier_min_size]
+            self._frontier_cells = np.concatenate(cells) if cells else np.zeros((0, 2))
+        if len(self._frontier_cells) == 0:
+            return False
+        d = np.hypot(self._frontier_cells[:, 0] - goal[0], self._frontier_cells[:, 1] - goal[1])
+        return bool(d.min() <= 1.0)
+
+    def _plan(self, here: tuple[float, float], now: float) -> None:
+        assert self.goal is not None
+        self._last_plan = now
+        self._planned_once = True
+        start = here
+        if not self._map.is_free(*here):
+            # Inside an inflated obstacle or an object's predicted swath: leave by the nearest
+            # free cell, which is what the robot would do.
+            near = self._map.free_goal_near(here[0], here[1], 1.0)
+            if near is not None:
+                start = near
+        plan = self._map.plan(list(start), list(self.goal))
+        if plan is None:
+            self._path = None
+            return
+        path = self._map.smooth(plan["path"], 0.05, 0.1)
+        if start != here:
+            path = np.vstack([np.array([here]), path])
+        self._path = path
+        self._index = 0
+
+    def _path_blocked(self) -> bool:
+        """Whether the path's next 3 m cross a lethal cell (a wall seen anew, an object)."""
+        assert self._path is not None
+        ahead = self._path[self._index : self._index + 30]
+        return any(not self._map.is_free(float(x), float(y)) for x, y in ahead[1:])
+
+    def _follow(self, here: tuple[float, float]) -> tuple[float, float]:
+        cfg = self.config
+        assert self._path is not None and self.goal is not None
+        path = self._path
+        window = path[self._index : self._index + 40]
+        d = np.hypot(window[:, 0] - here[0], window[:, 1] - here[1])
+        self._index += int(np.argmin(d))
+        rest = path[self._index :]
+        dist = np.hypot(rest[:, 0] - here[0], rest[:, 1] - here[1])
+        beyond = np.flatnonzero(dist >= cfg.lookahead)
+        target = rest[beyond[0]] if len(beyond) else rest[-1]
+        to_goal = math.dist(here, self.goal)
+        if to_goal <= cfg.goal_tolerance * 0.5:
+            return (0.0, 0.0)
+        dx, dy = float(target[0] - here[0]), float(target[1] - here[1])
+        norm = math.hypot(dx, dy)
+        if norm < 1e-9:
+            return (0.0, 0.0)
+        # Slow down to stop at the goal within the acceleration limit.
+        speed = min(cfg.max_speed, math.sqrt(2.0 * cfg.max_accel * to_goal))
+        return (dx / norm * speed, dy / norm * speed)
+
+    def _finish_step(
+        self,
+        here: tuple[float, float],
+        current: tuple[float, float],
+        wanted: tuple[float, float],
+        obstacles: list[_Obstacle],
+        replan: str | None,
+        stopped: bool,
+    ) -> NavStep:
+        cfg = self.config
+        # Faster movers get a wider berth: their predictions err by more, and a cart at 2 m/s
+        # closes 0.5 m in a quarter of a second.
+        movers = np.array(
+            [[o.x, o.y, o.vx, o.vy, o.radius + cfg.speed_berth * math.hypot(o.vx, o.vy)] for o in obstacles],
+            dtype=np.float64,
+        ).reshape(-1, 5)
+        vx, vy, _clearance, evasive = _core.choose_velocity(
+            here,
+            current,
+            wanted,
+            movers,
+            self._static_lethal,
+            self._map.origin,
+            self._map.resolution,
+            robot_radius=cfg.robot_radius,
+            margin=cfg.avoid_margin,
+            horizon=cfg.avoid_horizon,
+            max_speed=cfg.evade_speed,
+            max_accel=cfg.max_accel,
+        )
+        return NavStep((vx, vy), self._path, replan, stopped, evasive)

@@ -1,0 +1,244 @@
+"""The navigation binding: NavMap (costs, unknown policy, dynamic objects, planning, free goals,
+smoothing, frontiers), first_conflict and the A* bench helpers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dynslam
+from dynslam import _core
+
+RES = 0.1
+
+
+def grid(rows: list[str]) -> np.ndarray:
+    """int8 ROS values from text rows, top row first: '#' occupied, '?' unknown, else free."""
+    lut = {"#": 100, "?": -1}
+    values = np.array([[lut.get(c, 0) for c in row] for row in rows], dtype=np.int8)
+    return np.ascontiguousarray(values[::-1])  # row 0 at the bottom
+
+
+def navmap(rows: list[str], **kw: object) -> _core.NavMap:
+    kw.setdefault("robot_radius", 0.0)
+    kw.setdefault("inflation_radius", 0.0)
+    return _core.NavMap.from_classes(grid(rows), RES, (0.0, 0.0), **kw)
+
+
+def centre(ix: int, iy: int) -> list[float]:
+    return [(ix + 0.5) * RES, (iy + 0.5) * RES]
+
+
+WALL = [
+    "..........",
+    "....#.....",
+    "....#.....",
+    "....#.....",
+    "....#.....",
+    "....#.....",
+]
+
+
+def test_plan_goes_around_a_wall() -> None:
+    m = navmap(WALL)
+    plan = m.plan(centre(1, 2), centre(8, 2))
+    assert plan is not None
+    path, cells = plan["path"], plan["cells"]
+    assert path.shape == (len(cells), 2) and path.dtype == np.float64
+    assert tuple(cells[0]) == (1, 2) and tuple(cells[-1]) == (8, 2)
+    lethal = m.lethal()
+    assert not any(lethal[iy, ix] for ix, iy in cells)
+    assert max(iy for _, iy in cells) == 5, "over the top of the wall"
+    assert plan["cost"] > 0.7 and plan["expanded"] > 0
+    # Steps are 8-connected and never cut the wall's corner.
+    steps = np.abs(np.diff(cells, axis=0))
+    assert steps.max() == 1
+    # Smoothing keeps the ends, shortens the path and never crosses the wall.
+    smooth = m.smooth(path, tolerance=0.0)
+    assert len(smooth) < len(path)
+    np.testing.assert_allclose(smooth[[0, -1]], path[[0, -1]])
+    fine = m.smooth(path, spacing=0.05)
+    assert all(m.is_free(x, y) for x, y in fine)
+
+
+def test_costs_inflate_obstacles() -> None:
+    m = navmap(WALL, robot_radius=0.1, inflation_radius=0.35)
+    costs = m.costs()
+    assert costs.dtype == np.float32 and costs.shape == (6, 10)
+    assert np.isinf(costs[2, 4]) and np.isinf(costs[2, 3]), "the wall and 0.1 m beside it"
+    assert 0 < costs[2, 2] < 1 and costs[2, 2] > costs[2, 1] and costs[2, 0] == 0
+    assert (m.lethal() == np.isinf(costs)).all()
+    assert m.distances()[2, 2] == pytest.approx(0.2)
+    assert m.config()["robot_radius"] == 0.1
+
+
+def test_unknown_policy() -> None:
+    rows = ["..???..", "..???..", "..???.."]
+    free = navmap(rows, unknown="free")
+    lethal = navmap(rows, unknown="lethal")
+    cost = navmap(rows, unknown=0.4)
+    assert free.costs()[1, 3] == 0 and np.isinf(lethal.costs()[1, 3])
+    assert cost.costs()[1, 3] == pytest.approx(0.4)
+    assert lethal.plan(centre(0, 1), centre(6, 1)) is None, "unknown wall"
+    through = free.plan(centre(0, 1), centre(6, 1))
+    assert through is not None and through["cost"] == pytest.approx(0.6)
+    assert cost.plan(centre(0, 1), centre(6, 1))["cost"] > 0.6
+    assert cost.config()["unknown"] == pytest.approx(0.4)
+    assert lethal.config()["unknown"] == "lethal"
+
+
+def test_navmap_from_an_occupancy_grid() -> None:
+    g = _core.OccupancyGrid(0.05, bounds=[-2.0, -2.0, 2.0, 2.0])
+    angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    ranges = np.full(360, 1.5)
+    for _ in range(3):
+        g.integrate(ranges, angles, [0.0, 0.0, 0.0], 0.1, 10.0)
+    m = _core.NavMap(g, robot_radius=0.2, inflation_radius=0.4)
+    assert m.shape == g.shape and m.origin == g.origin and m.resolution == g.resolution
+    assert m.is_free(0.0, 0.0) and not m.is_free(1.5, 0.0) and not m.is_free(1.4, 0.0)
+    assert m.plan([0.0, 0.0], [0.5, 0.5]) is not None
+    assert m.plan([0.0, 0.0], [1.9, 1.9]) is None, "outside the ring of walls"
+    with pytest.raises(dynslam.DynslamError, match="grid"):
+        _core.NavMap(object())
+
+
+CORRIDOR = [
+    "##############################",
+    "..............................",
+    "..............................",
+    "..............................",
+    "..............................",
+    "##############################",
+]
+
+
+def test_dynamic_object_blocks_a_corridor() -> None:
+    m = navmap(CORRIDOR, robot_radius=0.1, inflation_radius=0.2)
+    s, g = centre(0, 2), centre(29, 2)
+    assert m.plan(s, g) is not None
+    # A person standing in the middle fills the corridor: no plan.
+    stamped = m.set_dynamic_objects([(1.5, 0.3, 0.25, 0.0, 0.0)], horizon=0.0, step=0.1)
+    assert stamped > 0
+    assert m.plan(s, g) is None
+    # A smaller person near the lower wall: the plan goes around, on the upper side.
+    m.set_dynamic_objects([(1.5, 0.1, 0.05, 0.0, 0.0)], horizon=0.0, step=0.1)
+    plan = m.plan(s, g)
+    assert plan is not None
+    near = [p for p in plan["path"] if abs(p[0] - 1.5) < 0.05]
+    assert all(p[1] > 0.25 for p in near), near
+    # A walker: its predicted positions are stamped ahead of it.
+    m.set_dynamic_objects([(0.5, 0.3, 0.05, 1.0, 0.0)], horizon=1.0, step=0.25)
+    assert not m.is_free(1.5, 0.3) and m.is_free(2.5, 0.3)
+    m.clear_dynamic_objects()
+    assert m.is_free(1.5, 0.3) and m.plan(s, g) is not None
+
+
+def test_blocked_goal_gives_a_nearby_free_goal() -> None:
+    m = navmap(CORRIDOR, robot_radius=0.1, inflation_radius=0.2)
+    goal = (2.05, 0.25)
+    assert m.free_goal_near(*goal) == goal
+    m.set_dynamic_objects([(goal[0], goal[1], 0.1, 0.0, 0.0)], horizon=0.0, step=0.1)
+    assert not m.is_free(*goal)
+    assert m.plan(centre(0, 2), list(goal)) is None
+    new = m.free_goal_near(*goal, max_radius=1.0)
+    assert new is not None and m.is_free(*new)
+    assert 0.2 <= np.hypot(new[0] - goal[0], new[1] - goal[1]) < 0.35
+    # The person fills the corridor, so the nearest free cell may lie beyond it; asked for one
+    # the robot can reach, the answer is on the robot's side.
+    reach = m.free_goal_near(*goal, max_radius=1.0, from_xy=[0.05, 0.25])
+    assert reach is not None and m.is_free(*reach) and reach[0] < goal[0]
+    assert m.plan(centre(0, 2), list(reach)) is not None
+    assert m.free_goal_near(*goal, max_radius=0.05) is None
+
+
+def test_first_conflict_with_the_half_metre_clearance() -> None:
+    path = np.column_stack([np.arange(11.0), np.zeros(11)])
+    people = np.array([[7.0, 0.45], [4.2, 0.6], [2.0, -0.3]])
+    assert _core.first_conflict(path, 3, people, 0.5) == (0, 6, pytest.approx(0.45))
+    assert _core.first_conflict(path, 0, people, 0.5)[:2] == (2, 1)
+    assert _core.first_conflict(path, 8, people, 0.5) is None
+    assert _core.first_conflict(path, 3, people, 0.61)[:2] == (1, 4)
+    assert _core.distance_to_path(path, 5, 2.0, 0.0) == (pytest.approx(3.0), 5)
+
+
+def test_frontiers_and_exploration_goal() -> None:
+    rows = [
+        "??..................??????????",
+        "??..................??????????",
+        "....................??????????",
+        "....................??????????",
+        "....................??????????",
+    ]
+    m = navmap(rows, unknown=0.5)
+    fronts = m.frontiers()
+    assert sorted(f["size"] for f in fronts) == [4, 5]
+    assert all(f["cells"].shape == (f["size"], 2) for f in fronts)
+    goal = m.next_frontier_goal([0.25, 0.05], min_size=3, travel_weight=0.1, sensor_range=1.0)
+    assert goal is not None and goal["target"][0] > 1.5
+    assert goal["groups"] == 2 and goal["candidates"] == 2
+    assert goal["score"] == pytest.approx(goal["gain"] - 0.1 * goal["travel_cost"])
+    near = m.next_frontier_goal([0.25, 0.05], min_size=3, travel_weight=10.0, sensor_range=1.0)
+    assert near["target"][0] < 0.5
+    assert m.next_frontier_goal([0.25, 0.05], min_size=6) is None, "exploration over"
+
+
+def test_astar_grid_and_bench_grids() -> None:
+    blocked = np.zeros((3, 3), dtype=np.uint8)
+    blocked[0, 1] = 1  # (ix 1, iy 0)
+    cost, cells = _core.astar_grid(blocked, (0, 0), (2, 0))
+    # Around the block without cutting its corners: up, across, down (no diagonal is allowed).
+    assert cost == pytest.approx(4.0)
+    assert cells.dtype == np.int64
+    assert cells.tolist() == [[0, 0], [0, 1], [1, 1], [2, 1], [2, 0]]
+    cost, _ = _core.astar_grid(np.zeros((3, 3), np.uint8), (0, 0), (2, 2))
+    assert cost == pytest.approx(2 * np.sqrt(2))
+    for a, b in zip(cells[:-1], cells[1:]):
+        if a[0] != b[0] and a[1] != b[1]:
+            assert blocked[a[1], b[0]] == 0 and blocked[b[1], a[0]] == 0
+    blocked[:, 1] = 1
+    assert _core.astar_grid(blocked, (0, 0), (2, 0)) is None
+    g = _core.bench_grid("maze", 64, 3)
+    assert g.dtype == np.uint8 and g.shape == (64, 64)
+    assert (g == _core.bench_grid("maze", 64, 3)).all()
+    assert _core.astar_grid(g, (1, 1), (62, 62)) is not None
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda: navmap(WALL, robot_radius=-1.0), "nav.robot_radius"),
+        (lambda: navmap(WALL, robot_radius=0.3, inflation_radius=0.1), "nav.inflation_radius"),
+        (lambda: navmap(WALL, cost_scale=float("nan")), "nav.cost_scale"),
+        (lambda: navmap(WALL, unknown="sometimes"), "nav.unknown"),
+        (lambda: navmap(WALL, unknown=2.0), "nav.unknown"),
+        (lambda: _core.NavMap.from_classes(grid(WALL), float("nan"), (0.0, 0.0)), "resolution"),
+        (lambda: _core.NavMap.from_classes(grid(WALL), 0.1, (0.0, float("inf"))), "origin.y"),
+        (lambda: _core.NavMap.from_classes(grid(WALL), 0.1, (0.0,)), "origin"),
+        (lambda: _core.NavMap.from_classes(np.full((2, 2), 120, np.int8), 0.1, (0, 0)), "values[0]"),
+        (lambda: navmap(WALL).plan([float("nan"), 0.0], [0.5, 0.5]), "start.x"),
+        (lambda: navmap(WALL).plan([0.05, 0.05], [0.5, 9.0]), "goal.y"),
+        (lambda: navmap(WALL).plan([0.05], [0.5, 0.5]), "start"),
+        (lambda: navmap(WALL).is_free(float("inf"), 0.0), "point.x"),
+        (lambda: navmap(WALL).free_goal_near(0.5, 0.5, -1.0), "max_radius"),
+        (lambda: navmap(WALL).free_goal_near(50.0, 0.5), "goal.x"),
+        (lambda: navmap(WALL).set_dynamic_objects([(0.5, 0.5, -0.1, 0.0, 0.0)]), "objects[0].radius"),
+        (lambda: navmap(WALL).set_dynamic_objects([(float("nan"), 0.5, 0.1, 0.0, 0.0)]), "objects[0].center.x"),
+        (lambda: navmap(WALL).set_dynamic_objects([], horizon=1.0, step=0.0), "step_s"),
+        (lambda: navmap(WALL).set_dynamic_objects([], horizon=-1.0), "horizon_s"),
+        (lambda: navmap(WALL).smooth(np.array([[0.05, 0.05], [9.0, 0.05]])), "path[1].x"),
+        (lambda: navmap(WALL).smooth(np.zeros((3, 3))), "path"),
+        (lambda: navmap(WALL).smooth(np.array([[0.05, 0.05], [0.5, 0.05]]), spacing=0.0), "spacing"),
+        (lambda: navmap(WALL).next_frontier_goal([0.05, 0.05], min_size=0), "frontier.min_size"),
+        (lambda: navmap(WALL).next_frontier_goal([float("nan"), 0.05]), "robot.x"),
+        (lambda: _core.first_conflict(np.zeros((3, 2)), 5, np.zeros((1, 2)), 0.5), "from_index"),
+        (lambda: _core.first_conflict(np.zeros((3, 2)), 0, np.zeros((1, 2)), -0.5), "clearance"),
+        (lambda: _core.first_conflict(np.zeros((3, 2)), 0, np.full((1, 2), np.nan), 0.5), "centers[0].x"),
+        (lambda: _core.astar_grid(np.zeros((3, 3), np.uint8), (3, 0), (0, 0)), "start.ix"),
+        (lambda: _core.astar_grid(np.zeros((3, 3), np.uint8), (0, 0), (0, 7)), "goal.iy"),
+        (lambda: _core.bench_grid("spiral", 64, 0), "spiral"),
+        (lambda: _core.bench_grid("open", 8, 0), "size"),
+    ],
+)
+def test_bad_inputs_raise_naming_the_field(call, field: str) -> None:  # noqa: ANN001
+    with pytest.raises(dynslam.DynslamError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        call()
