@@ -370,11 +370,23 @@ def _parser() -> argparse.ArgumentParser:
     _closed_loop_arguments(p, 150.0)
     p.set_defaults(func=_cmd_navigate)
 
+    from dynslam import live, sim_robot
     from dynslam.lidar import emulator
 
     p = sub.add_parser("lidar-emulator", help="a SICK LD-OEM 1000 on TCP streaming a simulated scenario")
     emulator.add_arguments(p)
     p.set_defaults(func=emulator.run)
+
+    p = sub.add_parser(
+        "live",
+        help="the robot loop: lidar over TCP -> SLAM -> detection -> navigation -> LoRa commands",
+    )
+    live.add_arguments(p)
+    p.set_defaults(func=live.run)
+
+    p = sub.add_parser("sim-robot", help="a simulated robot: lidar emulator and LoRa endpoint on one simulator")
+    sim_robot.add_arguments(p)
+    p.set_defaults(func=sim_robot.run)
     return parser
 
 

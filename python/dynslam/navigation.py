@@ -88,6 +88,10 @@ class NavigationConfig:
     #: Checks in a row that find no reachable frontier before exploration ends (a person in a
     #: doorway can hide one for a moment).
     finish_checks: int = 3
+    #: A frontier goal the planner finds no path to is left out for this long (s), with the
+    #: frontier targets within this distance (m) of it.
+    excluded_goal_time: float = 30.0
+    excluded_goal_radius: float = 0.75
     #: Unknown space (m) added around the map so that its edge is a frontier and goals beyond
     #: it can be planned to.
     map_padding: float = 1.0
@@ -95,7 +99,9 @@ class NavigationConfig:
     avoid_margin: float = 0.25
     avoid_horizon: float = 3.0
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
-    speed_berth: float = 0.3
+    speed_berth: float = 0.1
+    #: Speed (m/s) assumed, towards the robot, for an object whose track is not confirmed yet.
+    unknown_speed: float = 1.0
 
 
 @dataclass
@@ -154,6 +160,10 @@ class Navigator:
         self._held = False
         self._planned_once = False
         self._frontier_cells: np.ndarray | None = None
+        # Largest footprint radius each live track has shown.
+        self._extent: dict[int, float] = {}
+        # Frontier goals the planner found no path to, left out until the stamp given.
+        self._excluded: list[tuple[float, float, float]] = []
 
     # --- the map ---------------------------------------------------------------------------
 
@@ -212,7 +222,7 @@ class Navigator:
         current = (float(velocity[0]), float(velocity[1]))
         if self._map is None or self.finished:
             return NavStep((0.0, 0.0), self._path, None, False, False)
-        obstacles = self._obstacles(objects, tracks)
+        obstacles = self._obstacles(objects, tracks, here)
         self._map.set_dynamic_objects(
             [(o.x, o.y, o.radius, o.vx, o.vy) for o in obstacles], cfg.prediction_horizon, cfg.prediction_step
         )
@@ -232,7 +242,11 @@ class Navigator:
                 replan = replan or "object"
         if replan is None:
             if self._path is None:
-                replan = "blocked" if self._planned_once else "start"
+                # Waiting for a way to open: try again twice a second, not every cycle.
+                if not self._planned_once:
+                    replan = "start"
+                elif now - self._last_plan >= 0.5:
+                    replan = "blocked"
             elif now - self._last_plan >= cfg.replan_period:
                 replan = "map"
             elif self._path_blocked():
@@ -252,7 +266,9 @@ class Navigator:
 
     # --- pieces ----------------------------------------------------------------------------
 
-    def _obstacles(self, objects: Sequence[DynamicObject], tracks: Mapping[int, Mapping[str, Any]]) -> list[_Obstacle]:
+    def _obstacles(
+        self, objects: Sequence[DynamicObject], tracks: Mapping[int, Mapping[str, Any]], here: tuple[float, float]
+    ) -> list[_Obstacle]:
         """Objects seen now (moving at their track's velocity once the track is confirmed) and
         confirmed tracks not seen now (coasting at their prediction until the tracker drops
         them). The velocity is used from confirmation on, before it has settled enough to be
@@ -262,19 +278,37 @@ class Navigator:
         seen = set()
         for o in objects:
             xmin, ymin, xmax, ymax = o.bbox
-            radius = min(max(0.5 * math.hypot(xmax - xmin, ymax - ymin), cfg.min_object_radius), cfg.max_object_radius)
+            visible = min(max(0.5 * math.hypot(xmax - xmin, ymax - ymin), cfg.min_object_radius), cfg.max_object_radius)
+            radius = visible
+            cx, cy = o.center
             track = tracks.get(o.track) if o.track is not None else None
-            vx, vy = (0.0, 0.0)
             if track is not None and track.get("confirmed"):
                 vx, vy = track["velocity"]
+                # A cart seen end-on shows only its front: keep the largest extent the track
+                # has shown, and put the footprint behind the face seen, where the body is.
+                radius = max(visible, self._extent.get(o.track, 0.0))
+                self._extent[o.track] = radius
+                speed = math.hypot(vx, vy)
+                if speed > 0.3:
+                    cx -= (radius - visible) * vx / speed
+                    cy -= (radius - visible) * vy / speed
+            else:
+                # Just seen (from behind a shelf, say) and nothing known of its motion yet:
+                # take it as walking at the robot until the tracker knows better.
+                dx, dy = here[0] - o.center[0], here[1] - o.center[1]
+                d = math.hypot(dx, dy)
+                vx, vy = (cfg.unknown_speed * dx / d, cfg.unknown_speed * dy / d) if d > 1e-6 else (0.0, 0.0)
             if o.track is not None:
                 seen.add(o.track)
-            out.append(_Obstacle(o.center[0], o.center[1], radius, vx, vy))
+            out.append(_Obstacle(cx, cy, radius, vx, vy))
         for tid, t in tracks.items():
             if tid in seen or not t.get("confirmed"):
                 continue
             vx, vy = t["velocity"]
-            out.append(_Obstacle(t["position"][0], t["position"][1], cfg.min_object_radius + 0.1, vx, vy))
+            radius = max(cfg.min_object_radius + 0.1, self._extent.get(tid, 0.0))
+            out.append(_Obstacle(t["position"][0], t["position"][1], radius, vx, vy))
+        live = set(tracks)
+        self._extent = {k: v for k, v in self._extent.items() if k in live}
         return out
 
     def _choose_goal(self, here: tuple[float, float], now: float) -> str | None:
@@ -309,12 +343,17 @@ class Navigator:
             if near is None:
                 return None
             start = near
-        found = self._map.next_frontier_goal(
-            list(start),
-            min_size=cfg.frontier_min_size,
-            travel_weight=cfg.frontier_travel_weight,
-            sensor_range=cfg.sensor_range,
+        self._excluded = [e for e in self._excluded if e[2] > now]
+        exclude = [(x, y, cfg.excluded_goal_radius) for x, y, _ in self._excluded]
+        search = dict(
+            min_size=cfg.frontier_min_size, travel_weight=cfg.frontier_travel_weight, sensor_range=cfg.sensor_range
         )
+        found = self._map.next_frontier_goal(list(start), exclude=exclude, **search)
+        if found is None and exclude and self._map.next_frontier_goal(list(start), **search) is not None:
+            # Only goals the planner failed on are left: wait for them to clear, do not finish.
+            self.goal = None
+            self._path = None
+            return None
         if found is None:
             self._no_frontier += 1
             if self._no_frontier >= cfg.finish_checks:
@@ -355,6 +394,12 @@ class Navigator:
         plan = self._map.plan(list(start), list(self.goal))
         if plan is None:
             self._path = None
+            if self.mode == "explore":
+                # A frontier goal that became unreachable (the map grew around it, or someone
+                # stands in the only way): choose another now, and leave this one out a while.
+                self._excluded.append((self.goal[0], self.goal[1], now + self.config.excluded_goal_time))
+                self.goal = None
+                self._last_goal_check = -math.inf
             return
         path = self._map.smooth(plan["path"], 0.05, 0.1)
         if start != here:

@@ -45,9 +45,12 @@ class Slam:
 
     ``config`` (a mapping) and ``options`` (keyword arguments, which win) override parameters of
     :func:`default_config`; an unknown or invalid one raises :class:`DynslamError` naming it.
+
+    ``keep_scans=False`` does not keep the scans taken (a robot running for hours): then
+    :attr:`taken` is empty and :meth:`occupancy_map` raises; build the map incrementally instead.
     """
 
-    def __init__(self, config: Mapping[str, Any] | None = None, **options: Any) -> None:
+    def __init__(self, config: Mapping[str, Any] | None = None, *, keep_scans: bool = True, **options: Any) -> None:
         merged = dict(config or {})
         merged.update(options)
         try:
@@ -60,6 +63,7 @@ class Slam:
         self.last_update: dict[str, Any] = {}
         # The scans taken, so that the occupancy map can be built from the final poses.
         self._scans: list[Scan] = []
+        self.keep_scans = bool(keep_scans)
 
     @property
     def config(self) -> dict[str, Any]:
@@ -109,7 +113,8 @@ class Slam:
         )
         pose = np.array(out.pop("pose"), dtype=np.float64)
         self.last_update = out
-        self._scans.append(scan)
+        if self.keep_scans:
+            self._scans.append(scan)
         return pose
 
     def finish(self) -> None:
@@ -128,6 +133,8 @@ class Slam:
         """
         from dynslam.mapping import build_map
 
+        if not self.keep_scans:
+            raise DynslamError("occupancy_map() needs the scans: this Slam was made with keep_scans=False")
         _stamps, poses = self._core.trajectory()
         grid, _stats = build_map(self.taken, poses, resolution=resolution, remove_dynamic=remove_dynamic)
         return grid

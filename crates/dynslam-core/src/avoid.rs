@@ -236,6 +236,9 @@ pub fn choose_velocity(
 /// Weight of the intrusion (m² s) against the squared deviation from the wanted velocity (in
 /// units of the top speed): 1 cm of intrusion for 1 s outweighs turning 30 % of the top speed.
 const INTRUSION_WEIGHT: f64 = 1000.0;
+/// Metres a mover's predicted footprint grows per second ahead: a walker who slows, speeds up
+/// or turns by 10 % of 1.5 m/s is 0.15 m off after a second.
+const GROWTH_PER_S: f64 = 0.15;
 /// Time constant (s) of the trust in a prediction: intrusions 1.5 s ahead count 37 % as much
 /// as intrusions now, as people change course.
 const TRUST_TIME: f64 = 1.5;
@@ -277,7 +280,9 @@ fn rollout(
     let mut out = Rollout { clearance: f64::INFINITY, intrusion: 0.0, hits_static: false };
     let mut account = |p: Point2<f64>, t: f64, out: &mut Rollout| {
         for m in movers {
-            let gap = (p - (m.position + m.velocity * t)).norm() - m.radius - config.robot_radius;
+            // The footprint grows with the time ahead: people change pace and course.
+            let grown = m.radius + GROWTH_PER_S * t;
+            let gap = (p - (m.position + m.velocity * t)).norm() - grown - config.robot_radius;
             out.clearance = out.clearance.min(gap);
             if gap < config.margin {
                 let depth = config.margin - gap;

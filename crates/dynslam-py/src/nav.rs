@@ -4,7 +4,7 @@
 use std::cell::RefCell;
 
 use dynslam_core::nav::astar::{AStar, BinaryGrid};
-use dynslam_core::nav::frontier::{frontier_groups, next_frontier_goal, FrontierConfig};
+use dynslam_core::nav::frontier::{frontier_groups, next_frontier_goal_excluding, FrontierConfig};
 use dynslam_core::nav::testgrid::{generate, GridKind};
 use dynslam_core::nav::{
     distance_to_path as core_distance_to_path, first_conflict as core_first_conflict, free_goal_near,
@@ -336,7 +336,8 @@ impl PyNavMap {
     /// The next exploration goal from `robot_xy`, GIL released: a dict with `target` (x, y),
     /// `cell`, `score`, `gain` (m²), `travel_cost` (m), `group`, `groups` and `candidates`;
     /// None when no reachable frontier group of `min_size` cells is left.
-    #[pyo3(signature = (robot_xy, min_size = 5, travel_weight = 1.0, sensor_range = 3.0))]
+    /// `exclude` lists discs (x, y, radius) whose frontier targets are left out.
+    #[pyo3(signature = (robot_xy, min_size = 5, travel_weight = 1.0, sensor_range = 3.0, exclude = Vec::new()))]
     fn next_frontier_goal<'py>(
         &mut self,
         py: Python<'py>,
@@ -344,11 +345,15 @@ impl PyNavMap {
         min_size: usize,
         travel_weight: f64,
         sensor_range: f64,
+        exclude: Vec<(f64, f64, f64)>,
     ) -> PyResult<Option<Bound<'py, PyDict>>> {
         let robot = xy("robot_xy", &robot_xy)?;
         let config = FrontierConfig { min_size, travel_weight, sensor_range };
+        let exclude: Vec<(Point2<f64>, f64)> = exclude.iter().map(|&(x, y, r)| (Point2::new(x, y), r)).collect();
         let (map, planner) = (&self.map, &mut self.planner);
-        let Some(g) = py.detach(|| next_frontier_goal(map, planner, robot, &config)).map_err(to_py_err)? else {
+        let Some(g) =
+            py.detach(|| next_frontier_goal_excluding(map, planner, robot, &config, &exclude)).map_err(to_py_err)?
+        else {
             return Ok(None);
         };
         let d = PyDict::new(py);

@@ -25,6 +25,14 @@ Choices of the emulator where the spec is silent:
 * GET_IDENTIFICATION replies ``81 01`` followed by a NUL-terminated ASCII string.
 * The simulator loops: at its end it starts over (same seed).
 
+A closed loop (:class:`dynslam.sim_robot.SimulatedRobot`) gives its own ``simulator`` (whose
+sensor pose the simulated robot moves) and a ``scan_source``: a callable returning the next
+scan to stream (a :class:`dynslam._core.SimScan`, or None to send nothing this turn); it may
+block until a fresh scan exists, which then paces the stream. The emulator never calls the
+external simulator itself when a ``scan_source`` is given (it only reads its angles and range
+once, at construction), so the caller may step it from another thread. With a ``simulator``
+and no ``scan_source`` each profile is ``simulator.step()`` at the simulator's current pose.
+
 Fault hooks (for tests; each applies once, counted in profiles from the moment it is set):
 :meth:`~LdOemEmulator.drop_after`, :meth:`~LdOemEmulator.stall_after`,
 :meth:`~LdOemEmulator.garbage_after`, :meth:`~LdOemEmulator.corrupt_after`,
@@ -43,6 +51,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 
@@ -103,6 +112,7 @@ class LdOemEmulator:
     ``sectors`` are the measuring areas as ``(start_deg, stop_deg)`` pairs, stop included
     (default one area over the whole turn: 0 to 360 - step). ``motor_hz`` and ``step_deg`` are
     the values "in flash". ``enforce_limits=False`` skips the pulse-rate caps (for benches).
+    ``simulator`` / ``scan_source``: stream an external simulator's scans (see the module).
     """
 
     def __init__(
@@ -118,6 +128,8 @@ class LdOemEmulator:
         sensor_id: int = 1,
         clock_start_ms: int = 0,
         enforce_limits: bool = True,
+        simulator: Any = None,
+        scan_source: Callable[[], Any] | None = None,
     ) -> None:
         if not 5 <= motor_hz <= 20 or int(motor_hz) != motor_hz:
             raise P.LidarError(f"motor speed {motor_hz} Hz is out of 5..20 (whole Hz)")
@@ -126,13 +138,17 @@ class LdOemEmulator:
             raise P.LidarError(f"angle step {step_deg} deg is not a positive multiple of 0.125")
         from dynslam.sim import load_simulator
 
-        self.scenario = scenario
         self.seed = seed
         self.host = host
         self._req_port = port
         self._load_simulator = load_simulator
-        self._sim = load_simulator(scenario, seed)
+        self._external = simulator is not None
+        self._sim = simulator if simulator is not None else load_simulator(scenario, seed)
+        self.scenario = self._sim.name if simulator is not None else scenario
+        self._scan_source = scan_source
+        # Read once: an external simulator may be stepped by another thread from now on.
         self._sim_angles = np.asarray(self._sim.angles, dtype=np.float64)
+        self._range_max = float(self._sim.range_max)
         self.flash_motor_hz = int(motor_hz)
         self.flash_step_ticks = int(round(ticks))
         self.sensor_id = sensor_id
@@ -357,7 +373,10 @@ class LdOemEmulator:
             time.sleep(0.01)
 
     def _send_profile(self, conn: socket.socket, gen: int) -> None:
-        frame = P.encode_frame(self._make_profile())
+        profile = self._make_profile()
+        if profile is None:  # the scan source had nothing: nothing sent this turn
+            return
+        frame = P.encode_frame(profile)
         count = self.profile_count & 0xFFFF
         serial = self._serial
         self._serial += 1
@@ -617,17 +636,23 @@ class LdOemEmulator:
         return idx
 
     def _next_sim_scan(self):
+        if self._scan_source is not None:
+            return self._scan_source()
+        if self._external:
+            return self._sim.step()
         s = self._sim.next_scan()
         if s is None:
             self._sim = self._load_simulator(self.scenario, self.seed)
             s = self._sim.next_scan()
         return s
 
-    def _make_profile(self) -> bytes:
+    def _make_profile(self) -> bytes | None:
         s = self._next_sim_scan()
+        if s is None:
+            return None
         r = np.asarray(s.ranges, dtype=np.float64)
         labels = np.asarray(s.labels)
-        rmax = self._sim.range_max
+        rmax = self._range_max
         with np.errstate(invalid="ignore"):
             bad = ~np.isfinite(r) | (r <= 0) | (r >= rmax) | (labels == -2)
         raw = np.clip(np.rint(np.where(bad, 0.0, r) * 256.0), 0, 65535).astype(np.uint16)

@@ -10,21 +10,49 @@
 //!
 //! # Search
 //! The octile distance `max(dx, dy) + (√2 − 1)·min(dx, dy)` is the exact cost on an empty grid
-//! of weight 1, so it is admissible and consistent for weights `>= 1`: the first time a cell is
-//! taken off the open list its cost is final and it is never expanded again, and the f-values
-//! taken off come in non-decreasing order. The open list exploits that order: it is a radix
-//! heap over the bit patterns of the `f64` keys (exact, O(1) push), not a binary heap. On the
-//! 1000 × 1000 cluttered bench grid a `std::collections::BinaryHeap` of (f, g, cell) entries took
-//! 28 ms a query, the radix heap 8 to 9.5 ms, both with the same expansions (`benches/README.md`).
-//! Stale entries need no check: a cell's latest entry has its smallest key and pops first.
+//! of weight 1, so it is admissible and consistent for weights `>= 1`.
+//!
+//! The open list is an implicit 4-ary heap (a binary heap with four children per node, in one
+//! flat `Vec`) of `u64` keys, each packing a priority above the cell index, `priority << 32 |
+//! cell`, so that comparing two entries is one integer comparison. The priority is the bit
+//! pattern of `f = g + h` shifted right by 31: for `f >= 0` the patterns order like the numbers,
+//! and the shift keeps the exponent and 21 bits of mantissa, rounding `f` *down* by less than
+//! 2⁻²¹ of itself. A priority is thus a lower bound `L <= f` of its entry.
+//!
+//! The rounding keeps the result exact: entries whose `f` differ by less than a key step may
+//! pop in either order, so a cell may be expanded at a cost slightly above its final one, and
+//! the search reopens: a closed cell whose cost improves is pushed again and expanded again. The
+//! search stops not at the goal's first pop but once a popped `L` reaches the goal's cost. Every
+//! entry left then has `f >= L >=` that cost, while until the optimal cost is found an optimal
+//! path always keeps a cell on the open list with `f <=` the optimal cost (a consistent
+//! heuristic); so the goal's cost is optimal, as with exact keys. Dijkstra (`h = 0`) stops once a
+//! popped `L` exceeds its bound and skips the cells above it: every cell within the bound is then
+//! settled at its final cost. On the bench grids a key step is below 0.01 cells; the search
+//! expands 10 and 56 cells more than with exact keys (of 155 088 and 461 187,
+//! `benches/README.md`).
+//!
+//! An entry whose priority equals that of the last entry popped, the least one left, skips the
+//! heap: it goes on a stack that is emptied, last in first out, before the heap is popped again.
+//! A step straight or diagonally towards the goal on open ground keeps `f`, so most such entries
+//! never enter the heap, and last in, first out favours the cells farther along the path (as a
+//! tie-break on larger g would). An entry whose priority comes out below (by rounding) moves the
+//! stack into the heap first, so every pop is a least priority of the open list.
+//!
+//! A cell pushed again at a lower cost leaves its older entry behind; that entry pops later and
+//! finds the cell closed. On the 1000 × 1000 cluttered bench grid (`benches/README.md`) a query
+//! took 28 ms with a `std::collections::BinaryHeap` of (f, g, cell) entries, 9.3 ms with the
+//! radix heap this planner used before, 10.4 ms with a 2-ary heap of these keys and 8.5 ms with
+//! the 4-ary one (17.8 ms against 20.0 ms on the maze): four children per node halve the levels
+//! a pop walks down, and the four are compared without branches.
 //!
 //! # Memory
 //! [`AStar`] keeps, per cell, its cost (`f64`) and a one-byte stamp, plus the open list, between
-//! queries. A cost is valid only if the cell's stamp belongs to the current query, so a query
-//! touches only the cells it reaches instead of clearing 10⁶ of them; the stamps are cleared once
-//! every 126 queries. No parent is stored: the path is traced back from the goal through the
-//! neighbour whose cost plus the step equals the cell's own (the very sum the search computed),
-//! which keeps the per-cell record at 9 bytes, the hot stamps in 1 MB for a 10⁶-cell grid.
+//! queries. A cost is valid only if the cell's stamp belongs to the current query (open, closed
+//! or reopened), so a query touches only the cells it reaches instead of clearing 10⁶ of them;
+//! the stamps are cleared once every 83 queries. No parent is stored: the path is traced back
+//! from the goal through the neighbour whose cost plus the step equals the cell's own (the very
+//! sum the search computed), which keeps the per-cell record at 9 bytes, the hot stamps in 1 MB
+//! for a 10⁶-cell grid.
 
 use crate::error::{CoreError, Result};
 
@@ -169,76 +197,150 @@ pub struct GridPath {
     pub expanded: usize,
 }
 
-/// The open list: a radix heap (Ahuja, Mehlhorn, Orlin & Tarjan, 1990) over the bit patterns
-/// of non-negative `f64` keys, whose integer order is the order of the numbers.
+/// Children per node of the open list's heap (the comparison tree of `heap_pop` is written for 4).
+const ARITY: usize = 4;
+const _: () = assert!(ARITY == 4);
+
+/// The open list's key of an entry: the priority, `f`'s bit pattern shifted right by 31 (a lower
+/// bound of `f >= 0`, less than 2⁻²¹ of it below), above the cell index.
+#[inline]
+fn key(f: f64, cell: usize) -> u64 {
+    ((f.to_bits() >> 31) << 32) | cell as u64
+}
+
+/// The least key whose priority, as a number, is at least `x >= 0`: popping a key at or above
+/// it means every entry left has `f >= x`.
+#[inline]
+fn key_at_least(x: f64) -> u64 {
+    let bits = x.to_bits();
+    let p = bits >> 31;
+    (p + u64::from(p << 31 != bits)) << 32
+}
+
+/// The least key whose priority, as a number, is above `x >= 0` (`u64::MAX` for `+inf`).
+fn key_above(x: f64) -> u64 {
+    if x == f64::INFINITY {
+        u64::MAX
+    } else {
+        ((x.to_bits() >> 31) + 1) << 32
+    }
+}
+
+/// The open list: an implicit 4-ary min-heap of keys ([`key`]), and a stack of the entries
+/// whose priority is that of the last pop (see the [module documentation](self)).
 ///
-/// A radix heap needs monotone keys: no key pushed is below the last one popped. A* with a
-/// consistent heuristic pops f-values in non-decreasing order, and Dijkstra g-values; keys that
-/// rounding puts an ulp below the last pop are raised to it (a change of ~1e-16 relative). A
-/// push is O(1) and a pop amortised O(log of the key range); entries of equal key leave last in,
-/// first out, which favours the cells pushed last — the ones farther along the path.
-#[derive(Debug, Clone)]
-struct RadixHeap {
-    buckets: Vec<Vec<(u64, u32)>>,
-    /// Bit `b − 1` is set when bucket `b` (1..=64) holds entries.
-    nonempty: u64,
-    last: u64,
-    len: usize,
+/// Invariant: every stacked entry has priority `prio`, and no heap entry has less; so a pop,
+/// from the stack first, always returns a least priority of the list.
+#[derive(Debug, Clone, Default)]
+struct OpenList {
+    heap: Vec<u64>,
+    stack: Vec<u64>,
+    prio: u64,
 }
 
-impl Default for RadixHeap {
-    fn default() -> Self {
-        Self { buckets: vec![Vec::new(); 65], nonempty: 0, last: 0, len: 0 }
-    }
-}
-
-impl RadixHeap {
-    #[inline]
-    fn bucket(x: u64) -> usize {
-        (64 - x.leading_zeros()) as usize
-    }
-
+impl OpenList {
     fn clear(&mut self) {
-        self.buckets.iter_mut().for_each(Vec::clear);
-        self.nonempty = 0;
-        self.last = 0;
-        self.len = 0;
+        self.heap.clear();
+        self.stack.clear();
+        self.prio = 0;
     }
 
-    #[inline]
-    fn put(&mut self, key: u64, cell: u32) {
-        let b = Self::bucket(key ^ self.last);
-        self.buckets[b].push((key, cell));
-        if b > 0 {
-            self.nonempty |= 1 << (b - 1);
+    #[inline(always)]
+    fn push(&mut self, key: u64) {
+        let p = key >> 32;
+        if p == self.prio {
+            self.stack.push(key);
+        } else if p > self.prio {
+            Self::heap_push(&mut self.heap, key);
+        } else {
+            self.push_below(key);
         }
     }
 
-    #[inline]
-    fn push(&mut self, key: u64, cell: u32) {
-        self.put(key.max(self.last), cell);
-        self.len += 1;
+    /// A key below the last pop, by a rounding of f: the stack goes into the heap, and the
+    /// key alone onto the stack.
+    #[cold]
+    #[inline(never)]
+    fn push_below(&mut self, key: u64) {
+        for &e in &self.stack {
+            Self::heap_push(&mut self.heap, e);
+        }
+        self.stack.clear();
+        self.prio = key >> 32;
+        self.stack.push(key);
     }
 
-    #[inline]
-    fn pop(&mut self) -> Option<(u64, u32)> {
-        if self.buckets[0].is_empty() {
-            if self.nonempty == 0 {
-                return None;
-            }
-            let b = self.nonempty.trailing_zeros() as usize + 1;
-            self.nonempty &= !(1 << (b - 1));
-            let mut items = std::mem::take(&mut self.buckets[b]);
-            self.last = items.iter().map(|e| e.0).min().unwrap_or(self.last);
-            for (key, cell) in items.drain(..) {
-                // Every key of bucket b shares its bits above bit b-1 with the new minimum, so
-                // it lands in a lower bucket and `items` is not pushed into.
-                self.put(key, cell);
-            }
-            self.buckets[b] = items;
+    #[inline(always)]
+    fn pop(&mut self) -> Option<u64> {
+        if let Some(k) = self.stack.pop() {
+            return Some(k);
         }
-        self.len -= 1;
-        self.buckets[0].pop()
+        let k = Self::heap_pop(&mut self.heap)?;
+        self.prio = k >> 32;
+        Some(k)
+    }
+
+    /// Appends `key` and moves it up past the parents above it.
+    #[inline]
+    fn heap_push(heap: &mut Vec<u64>, key: u64) {
+        let mut pos = heap.len();
+        heap.push(key);
+        while pos > 0 {
+            let parent = (pos - 1) / ARITY;
+            let p = heap[parent];
+            if p <= key {
+                break;
+            }
+            heap[pos] = p;
+            pos = parent;
+        }
+        heap[pos] = key;
+    }
+
+    /// Takes the root; the hole it leaves moves down to a leaf along the least children (one
+    /// branch-free comparison tree per level), then the last entry fills it and moves up, which
+    /// for A*'s keys (the last entry is a large one) is rarely more than a level.
+    #[inline]
+    fn heap_pop(heap: &mut Vec<u64>) -> Option<u64> {
+        let last = heap.pop()?;
+        let Some(&top) = heap.first() else {
+            return Some(last);
+        };
+        let n = heap.len();
+        let mut pos = 0;
+        loop {
+            let first = ARITY * pos + 1;
+            if let Some(c) = heap.get(first..first + ARITY) {
+                let (ab, iab) = if c[1] < c[0] { (c[1], 1) } else { (c[0], 0) };
+                let (cd, icd) = if c[3] < c[2] { (c[3], 3) } else { (c[2], 2) };
+                let (m, im) = if cd < ab { (cd, icd) } else { (ab, iab) };
+                heap[pos] = m;
+                pos = first + im;
+            } else {
+                if first < n {
+                    let mut best = first;
+                    for c in first + 1..n {
+                        if heap[c] < heap[best] {
+                            best = c;
+                        }
+                    }
+                    heap[pos] = heap[best];
+                    pos = best;
+                }
+                break;
+            }
+        }
+        while pos > 0 {
+            let parent = (pos - 1) / ARITY;
+            let p = heap[parent];
+            if p <= last {
+                break;
+            }
+            heap[pos] = p;
+            pos = parent;
+        }
+        heap[pos] = last;
+        Some(top)
     }
 }
 
@@ -250,11 +352,12 @@ const NO_GOAL: usize = usize::MAX;
 pub struct AStar {
     g: Vec<f64>,
     stamp: Vec<u8>,
-    heap: RadixHeap,
+    heap: OpenList,
     width: usize,
     height: usize,
     start: usize,
-    /// Stamp of cells reached in the current query; `open + 1` marks them closed.
+    /// Stamp of cells reached in the current query; `open + 1` marks them closed, `open + 2`
+    /// reopened (closed once, then reached at a lower cost).
     open: u8,
     expanded: usize,
 }
@@ -272,7 +375,7 @@ impl AStar {
         a
     }
 
-    /// Cells expanded by the last query.
+    /// Cells expanded by the last query (each counted once, also if it was reopened).
     pub fn expanded(&self) -> usize {
         self.expanded
     }
@@ -286,11 +389,11 @@ impl AStar {
         }
         self.width = width;
         self.height = height;
-        if self.open >= u8::MAX - 3 {
+        if self.open > u8::MAX - 6 {
             self.stamp.fill(0);
             self.open = 0;
         }
-        self.open += 2;
+        self.open += 3;
         self.heap.clear();
         self.expanded = 0;
     }
@@ -369,7 +472,9 @@ impl AStar {
 
     /// The final cost of `cell` in the last query, if that query settled it (every cell of a
     /// [`dijkstra`](Self::dijkstra) within its bound; for [`search`](Self::search), the cells it
-    /// expanded). `None` outside the grid or for cells not settled.
+    /// expanded, whose cost is final when their `g + h` is below the goal's cost, and for the few
+    /// expanded at the goal's cost may lie up to 2⁻²¹ of it above final, see the
+    /// [module documentation](self)). `None` outside the grid or for cells not settled.
     pub fn cost_to(&self, cell: (usize, usize)) -> Option<f64> {
         if cell.0 >= self.width || cell.1 >= self.height {
             return None;
@@ -394,7 +499,7 @@ impl AStar {
     fn trace<C: GridCosts>(&self, costs: &C, goal: usize) -> Vec<(usize, usize)> {
         let (w, h) = (self.width, self.height);
         let open = self.open;
-        let reached = |j: usize| self.stamp[j] == open || self.stamp[j] == open + 1;
+        let reached = |j: usize| self.stamp[j].wrapping_sub(open) < 3;
         let free = |x: i64, y: i64| x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && !costs.blocked(y as usize * w + x as usize);
         let mut out = vec![(goal % w, goal / w)];
         let mut i = goal;
@@ -440,95 +545,112 @@ impl AStar {
     /// stopping past `max_cost`). Returns whether `goal` was settled.
     fn run<C: GridCosts, const HEUR: bool>(&mut self, costs: &C, start: usize, goal: usize, max_cost: f64) -> bool {
         let (w, h) = (costs.width(), costs.height());
-        let (gx, gy) = if HEUR { (goal % w, goal / w) } else { (0, 0) };
+        // Fewer than 2^32 - 1 cells (check_grid): indices fit a u32, and so does the width.
+        let w32 = w as u32;
+        let (gx, gy) = if HEUR { ((goal % w) as f64, (goal / w) as f64) } else { (0.0, 0.0) };
         let open = self.open;
         let closed = open + 1;
+        let reopened = open + 2;
         self.start = start;
         let gs = &mut self.g[..];
         let stamps = &mut self.stamp[..];
-        let heap = &mut self.heap;
+        // Moved out for the loop (and back after it), so that its fields can live in registers.
+        let mut list = std::mem::take(&mut self.heap);
         gs[start] = 0.0;
         stamps[start] = open;
-        heap.push(0, start as u32);
+        list.push(key(0.0, start)); // the only entry: any priority pops it first
         let mut expanded = 0usize;
         let mut found = false;
+        // Popping a key at or above `stop` ends the search: for A* once the goal is settled (its
+        // cost), for Dijkstra past `max_cost`.
+        let mut stop = if HEUR { u64::MAX } else { key_above(max_cost) };
 
-        let heuristic = |x: usize, y: usize| -> f64 {
+        // octile(|x - gx|, |y - gy|) on coordinates held as f64: the same operations, fewer
+        // conversions.
+        let heuristic = |x: f64, y: f64| -> f64 {
             if HEUR {
-                octile(x.abs_diff(gx), y.abs_diff(gy))
+                let (dx, dy) = ((x - gx).abs(), (y - gy).abs());
+                dx.max(dy) + (SQRT2 - 1.0) * dx.min(dy)
             } else {
                 0.0
             }
         };
 
-        // Keys pop in order, and a cell's latest entry has its smallest key: the first pop of a
-        // cell settles it at its current cost, and later (stale) entries find it closed.
-        while let Some((_, cell)) = heap.pop() {
-            let i = cell as usize;
-            if stamps[i] == closed {
-                continue;
+        while let Some(k) = list.pop() {
+            if k >= stop {
+                break;
+            }
+            let i = k as u32 as usize;
+            let s = stamps[i];
+            if s == closed {
+                continue; // a stale entry: the cell was expanded at a lower cost
             }
             let g = gs[i];
             if !HEUR && g > max_cost {
-                break;
+                continue; // its priority (rounded down) is within the bound, its cost is not
             }
             stamps[i] = closed;
-            expanded += 1;
-            if i == goal {
+            expanded += usize::from(s != reopened);
+            if HEUR && i == goal {
+                // Entries below the goal's cost may still improve it (within a key step).
                 found = true;
-                break;
+                stop = key_at_least(g);
+                continue;
             }
-            let (x, y) = (i % w, i / w);
+            let y = (i as u32 / w32) as usize;
+            let x = i - y * w;
+            let (xf, yf) = (x as f64, y as f64);
             let l = x > 0 && !costs.blocked(i - 1);
             let r = x + 1 < w && !costs.blocked(i + 1);
             let d = y > 0 && !costs.blocked(i - w);
             let u = y + 1 < h && !costs.blocked(i + w);
 
+            // Reached before (open, closed or reopened) and no cheaper this way: nothing to do;
+            // else the cell takes the cost, is (re)opened and pushed.
             macro_rules! relax {
                 ($j:expr, $x:expr, $y:expr, $len:expr) => {{
                     let j: usize = $j;
                     let sj = stamps[j];
-                    if sj != closed {
-                        let cand = g + $len * costs.weight(j);
-                        if sj != open || cand < gs[j] {
-                            gs[j] = cand;
-                            stamps[j] = open;
-                            let f = cand + heuristic($x, $y);
-                            heap.push(f.to_bits(), j as u32);
-                        }
+                    let cand = g + $len * costs.weight(j);
+                    if sj.wrapping_sub(open) >= 3 || cand < gs[j] {
+                        gs[j] = cand;
+                        stamps[j] = if sj == closed { reopened } else { open };
+                        list.push(key(cand + heuristic($x, $y), j));
                     }
                 }};
             }
 
             if l {
-                relax!(i - 1, x - 1, y, 1.0);
+                relax!(i - 1, xf - 1.0, yf, 1.0);
             }
             if r {
-                relax!(i + 1, x + 1, y, 1.0);
+                relax!(i + 1, xf + 1.0, yf, 1.0);
             }
             if d {
-                relax!(i - w, x, y - 1, 1.0);
+                relax!(i - w, xf, yf - 1.0, 1.0);
                 if l && !costs.blocked(i - w - 1) {
-                    relax!(i - w - 1, x - 1, y - 1, SQRT2);
+                    relax!(i - w - 1, xf - 1.0, yf - 1.0, SQRT2);
                 }
                 if r && !costs.blocked(i - w + 1) {
-                    relax!(i - w + 1, x + 1, y - 1, SQRT2);
+                    relax!(i - w + 1, xf + 1.0, yf - 1.0, SQRT2);
                 }
             }
             if u {
-                relax!(i + w, x, y + 1, 1.0);
+                relax!(i + w, xf, yf + 1.0, 1.0);
                 if l && !costs.blocked(i + w - 1) {
-                    relax!(i + w - 1, x - 1, y + 1, SQRT2);
+                    relax!(i + w - 1, xf - 1.0, yf + 1.0, SQRT2);
                 }
                 if r && !costs.blocked(i + w + 1) {
-                    relax!(i + w + 1, x + 1, y + 1, SQRT2);
+                    relax!(i + w + 1, xf + 1.0, yf + 1.0, SQRT2);
                 }
             }
         }
+        self.heap = list;
         self.expanded = expanded;
         found
     }
 }
+
 
 #[cfg(test)]
 mod tests {
@@ -538,6 +660,12 @@ mod tests {
     /// A plain Dijkstra written independently of [`AStar`]: an O(n²) scan for the cheapest open
     /// cell, the same moves and costs.
     fn reference(w: usize, h: usize, weights: &[f32], s: (usize, usize), t: (usize, usize)) -> Option<f64> {
+        let d = reference_all(w, h, weights, s)[t.1 * w + t.0];
+        d.is_finite().then_some(d)
+    }
+
+    /// [`reference`]'s costs of every cell (`+inf` where unreachable).
+    fn reference_all(w: usize, h: usize, weights: &[f32], s: (usize, usize)) -> Vec<f64> {
         let blocked = |x: i64, y: i64| x < 0 || y < 0 || x >= w as i64 || y >= h as i64 || weights[y as usize * w + x as usize].is_infinite();
         let mut dist = vec![f64::INFINITY; w * h];
         let mut done = vec![false; w * h];
@@ -565,8 +693,27 @@ mod tests {
                 }
             }
         }
-        let d = dist[t.1 * w + t.0];
-        d.is_finite().then_some(d)
+        dist
+    }
+
+    /// `n` random weights: blocked with probability `density`, else 1 (`mode` 0), 1 to 11 in
+    /// steps of 0.01 (1), or 1 plus 0 to 3 f32 ulps (2): near ties everywhere, paths whose
+    /// costs differ by less than a key step, so the search pops out of order and reopens cells.
+    fn weights(n: usize, density: f64, mode: u8, next: &mut impl FnMut() -> u64) -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                let r = next();
+                if (r % 10_000) as f64 / 10_000.0 < density {
+                    f32::INFINITY
+                } else if mode == 1 {
+                    1.0 + ((r >> 20) % 1000) as f32 / 100.0
+                } else if mode == 2 {
+                    1.0 + ((r >> 20) % 4) as f32 * f32::EPSILON
+                } else {
+                    1.0
+                }
+            })
+            .collect()
     }
 
     fn path_cost(weights: &[f32], w: usize, cells: &[(usize, usize)]) -> f64 {
@@ -673,16 +820,12 @@ mod tests {
             h in 1usize..28,
             seed in any::<u64>(),
             density in 0.0f64..0.45,
-            weighted in any::<bool>(),
+            mode in 0u8..3,
             ends in (any::<u16>(), any::<u16>(), any::<u16>(), any::<u16>()),
         ) {
             let mut s = seed | 1;
             let mut next = || { s ^= s << 13; s ^= s >> 7; s ^= s << 17; s };
-            let weights: Vec<f32> = (0..w * h).map(|_| {
-                let r = next();
-                if (r % 10_000) as f64 / 10_000.0 < density { f32::INFINITY }
-                else if weighted { 1.0 + ((r >> 20) % 1000) as f32 / 100.0 } else { 1.0 }
-            }).collect();
+            let weights = weights(w * h, density, mode, &mut next);
             let st = (ends.0 as usize % w, ends.1 as usize % h);
             let gl = (ends.2 as usize % w, ends.3 as usize % h);
             let grid = WeightGrid::new(w, h, &weights).expect("valid weights");
@@ -703,6 +846,50 @@ mod tests {
                 }
                 (a, b) => prop_assert!(false, "A* {:?} vs Dijkstra {:?}", a.map(|p| p.cost), b),
             }
+        }
+
+        /// A bounded Dijkstra settles exactly the cells within the bound, at their final cost,
+        /// also when the bound falls between two costs closer than a key step.
+        #[test]
+        fn bounded_dijkstra_settles_the_cells_within_the_bound(
+            w in 1usize..24,
+            h in 1usize..24,
+            seed in any::<u64>(),
+            density in 0.0f64..0.4,
+            mode in 0u8..3,
+            start in (any::<u16>(), any::<u16>()),
+            pick in any::<u16>(),
+            nudge in -2i64..=2,
+        ) {
+            let mut s = seed | 1;
+            let mut next = || { s ^= s << 13; s ^= s >> 7; s ^= s << 17; s };
+            let weights = weights(w * h, density, mode, &mut next);
+            let st = (start.0 as usize % w, start.1 as usize % h);
+            let exact = reference_all(w, h, &weights, st);
+            // The bound: one of the reachable costs, moved by a few ulps either way.
+            let reachable: Vec<f64> = exact.iter().copied().filter(|d| d.is_finite()).collect();
+            let c = reachable[pick as usize % reachable.len()];
+            let bound = f64::from_bits((c.to_bits() as i64 + nudge).max(0) as u64);
+            let grid = WeightGrid::new(w, h, &weights).expect("valid weights");
+            let mut planner = AStar::new();
+            let reached = planner.dijkstra(&grid, st, bound).expect("in grid");
+            let mut within = 0;
+            for (i, &d) in exact.iter().enumerate() {
+                let ours = planner.cost_to((i % w, i / w));
+                // Costs that differ from the bound by rounding only may fall either side.
+                if (d - bound).abs() <= 1e-9 * d.max(1.0) {
+                    within += usize::from(ours.is_some());
+                    continue;
+                }
+                if d <= bound {
+                    within += 1;
+                    let ours = ours.expect("settled");
+                    prop_assert!((ours - d).abs() <= 1e-9 * d.max(1.0), "cell {} cost {} vs {}", i, ours, d);
+                } else {
+                    prop_assert_eq!(ours, None, "cell {} beyond the bound", i);
+                }
+            }
+            prop_assert_eq!(reached, within);
         }
     }
 }

@@ -211,7 +211,24 @@ pub fn next_frontier_goal(
     robot: Point2<f64>,
     config: &FrontierConfig,
 ) -> Result<Option<FrontierGoal>> {
+    next_frontier_goal_excluding(map, planner, robot, config, &[])
+}
+
+/// [`next_frontier_goal`], leaving out every group whose target lies within one of the
+/// `exclude` discs (centre, radius in m): goals the caller found it could not plan to.
+pub fn next_frontier_goal_excluding(
+    map: &NavMap,
+    planner: &mut AStar,
+    robot: Point2<f64>,
+    config: &FrontierConfig,
+    exclude: &[(Point2<f64>, f64)],
+) -> Result<Option<FrontierGoal>> {
     config.validate()?;
+    for (i, (c, r)) in exclude.iter().enumerate() {
+        for (name, v) in [("x", c.x), ("y", c.y), ("radius", *r)] {
+            crate::error::finite(&format!("exclude[{i}].{name}"), v)?;
+        }
+    }
     let start = map.cell_of("robot", robot)?;
     let groups = frontier_groups(map);
     if groups.is_empty() {
@@ -228,6 +245,10 @@ pub fn next_frontier_goal(
         let Some(cell) = nearest(map, &g.cells, g.centroid, |c| planner.cost_to(c).is_some()) else {
             continue;
         };
+        let target = map.cell_to_world(cell.0, cell.1);
+        if exclude.iter().any(|(c, r)| (target - c).norm() <= *r) {
+            continue;
+        }
         candidates += 1;
         let travel = planner.cost_to(cell).ok_or_else(|| CoreError::Config {
             source_name: "frontier".into(),
@@ -241,7 +262,7 @@ pub fn next_frontier_goal(
         let score = gain - config.travel_weight * travel;
         if best.as_ref().is_none_or(|b| score > b.score) {
             best = Some(FrontierGoal {
-                target: map.cell_to_world(cell.0, cell.1),
+                target,
                 cell,
                 score,
                 gain,
@@ -289,6 +310,11 @@ mod tests {
         let near = next_frontier_goal(&m, &mut a, robot, &FrontierConfig { travel_weight: 10.0, ..fc }).expect("ok").expect("goal");
         assert!(near.target.x < 0.5, "travel expensive: the near one: {near:?}");
         assert!(near.score < g.score);
+        // Leaving out the far group's target leaves the near one.
+        let excluded =
+            next_frontier_goal_excluding(&m, &mut a, robot, &fc, &[(g.target, 0.2)]).expect("ok").expect("goal");
+        assert!(excluded.target.x < 0.5, "{excluded:?}");
+        assert!(next_frontier_goal_excluding(&m, &mut a, robot, &fc, &[(g.target, f64::NAN)]).is_err());
         let big_only = next_frontier_goal(&m, &mut a, robot, &FrontierConfig { min_size: 5, ..fc }).expect("ok").expect("goal");
         assert!(big_only.target.x > 1.5);
         assert_eq!(next_frontier_goal(&m, &mut a, robot, &FrontierConfig { min_size: 6, ..fc }), Ok(None));

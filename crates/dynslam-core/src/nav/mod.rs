@@ -35,7 +35,9 @@ pub mod testgrid;
 pub use astar::{AStar, BinaryGrid, GridCosts, GridPath, WeightGrid};
 pub use config::{NavConfig, UnknownPolicy};
 pub use dynamic::{DynamicFootprint, DynamicLayer};
-pub use frontier::{frontier_groups, next_frontier_goal, FrontierConfig, FrontierGoal, FrontierGroup};
+pub use frontier::{
+    frontier_groups, next_frontier_goal, next_frontier_goal_excluding, FrontierConfig, FrontierGoal, FrontierGroup,
+};
 pub use goal::{free_goal_near, reachable_goal_near};
 pub use navmap::{NavMap, Plan};
 pub use path::{distance_to_path, first_conflict, Conflict, PathProximity};

@@ -1,0 +1,450 @@
+"""A simulated robot for the live loop: the simulator, the robot's end of the LoRa link and an
+LD-OEM emulator streaming what the robot's lidar sees, in real time, with ground truth.
+
+:class:`SimulatedRobot` runs in background threads:
+
+- the *physics* thread, every ``1 / rate_hz`` s of wall time: polls the
+  :class:`~dynslam.robot.RobotEndpoint` (commands from the host, the watchdog), asks it for the
+  body-frame velocity (:meth:`~dynslam.robot.RobotEndpoint.velocity_for`: a velocity set-point,
+  or its own waypoint follower, or zero) at the robot's true pose, and moves the simulator's
+  sensor by it (:meth:`dynslam._core.Simulator.command`). Every scan interval of the world
+  (0.1 s for a 10 Hz lidar) it takes a scan there (``Simulator.step()``: the people move on
+  the world's clock, which thereby runs at wall-clock speed) and records the ground truth;
+- an :class:`~dynslam.lidar.LdOemEmulator` on ``lidar_host:lidar_port`` streaming exactly those
+  scans over TCP (one profile for each scan, paced by the physics thread; scans taken while no
+  client streams are not sent, as a real device does not queue).
+
+The platform executes the endpoint's output as is (no further acceleration limit: the waypoint
+follower limits it, a stop is immediate). The robot knows its true pose (perfect localisation
+on the robot's side): the waypoints the host sends are in the host's world frame, which the
+host's SLAM estimates; the gap between the two is the SLAM error.
+
+Ground truth (:attr:`SimulatedRobot.truth`, a :class:`RobotTruth`): the true poses and
+velocities, the smallest gap between the robot's footprint (``robot_radius``, 0.3 m) and any
+person's (0.25 m; carts 0.7 m), collisions (footprints closer than 0.1 m, counted once per
+contact), watchdog stops, distance driven.
+
+``radio_url`` is any pyserial URL: ``lorasim://name?side=robot`` is an in-process simulated
+modem (the host's end must live in the same process); for two processes (two terminals) use a
+serial pair, e.g. ``socat -d -d pty,raw,echo=0 pty,raw,echo=0`` and the two ``/dev/pts/N``
+paths it prints, one for ``dynslam sim-robot --radio`` and one for ``dynslam live --radio``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynslam.errors import DynslamError
+
+__all__ = ["E2EResult", "RobotTruth", "SimulatedRobot", "add_arguments", "run", "run_e2e"]
+
+log = logging.getLogger("dynslam.sim_robot")
+
+#: Footprint radius (m) of a person and of a cart in the collision metric (as closed_loop).
+PERSON_RADIUS = 0.25
+CART_RADIUS = 0.7
+#: Footprints closer than this (m) count as a collision.
+COLLISION_GAP = 0.1
+
+
+@dataclass
+class RobotTruth:
+    """What really happened to the simulated robot."""
+
+    #: Per physics tick: (wall time s, x, y, theta, vx, vy, omega) — pose in the world frame,
+    #: the velocity executed in the body frame. The last ``max_log`` ticks.
+    log: deque = field(default_factory=lambda: deque(maxlen=360_000))
+    #: Scans taken by the simulator, and how many the emulator streamed.
+    scans: int = 0
+    #: Smallest gap (m) between the robot's footprint and a mover's; collision episodes.
+    min_gap: float = math.inf
+    collisions: int = 0
+    #: (wall time, mover id, gap) of each collision's start.
+    collision_log: list = field(default_factory=list)
+    #: Wall times at which the robot's watchdog stopped it.
+    watchdog_stops: list = field(default_factory=list)
+    #: Distance driven (m).
+    distance: float = 0.0
+
+    def array(self) -> np.ndarray:
+        """The tick log as an array (n, 7)."""
+        return np.array(self.log, dtype=np.float64).reshape(-1, 7)
+
+
+class SimulatedRobot:
+    """A simulated holonomic robot with a lidar on TCP and a LoRa modem (see the module).
+
+    ``world``: a built-in scenario or a world file (``.toml``/``.json``); its sensor pose is the
+    start (or ``start``). ``key``: the link key (bytes). ``watchdog_s``: the robot's watchdog.
+    ``max_speed`` / ``max_accel`` / ``max_omega``: the waypoint follower's limits.
+    ``radio_url``: the robot's modem (a pyserial URL), or an open port object.
+    """
+
+    def __init__(
+        self,
+        world: str | Path,
+        seed: int = 0,
+        *,
+        key: bytes,
+        lidar_host: str = "127.0.0.1",
+        lidar_port: int = 0,
+        radio_url: Any = "lorasim://e2e?side=robot",
+        watchdog_s: float = 1.0,
+        rate_hz: float = 50.0,
+        step_deg: float = 0.5,
+        start: tuple[float, float, float] | None = None,
+        max_speed: float = 0.6,
+        max_accel: float = 1.0,
+        max_omega: float = 1.0,
+        position_tolerance: float = 0.1,
+        robot_radius: float = 0.3,
+    ) -> None:
+        import serial
+
+        import dynslam.robot  # noqa: F401 - registers lorasim://
+        from dynslam.lidar.emulator import LdOemEmulator
+        from dynslam.robot import RobotEndpoint
+        from dynslam.sim import load_simulator
+
+        if not rate_hz > 0:
+            raise DynslamError(f"rate_hz must be > 0, got {rate_hz}")
+        self.world = str(world)
+        self.seed = seed
+        self.sim = load_simulator(world, seed)
+        self.interval = float(self.sim.interval)
+        self.rate_hz = float(rate_hz)
+        self.robot_radius = robot_radius
+        self.kinds = self.sim.mover_kinds()
+        self.start_pose = tuple(float(v) for v in (start if start is not None else _start_pose(self.sim)))
+        self.sim.set_pose(list(self.start_pose))
+        self.pose = self.start_pose
+        #: Body-frame velocity executed in the last tick.
+        self.velocity = (0.0, 0.0, 0.0)
+        self.truth = RobotTruth()
+        self._own_port = isinstance(radio_url, str)
+        self.port = serial.serial_for_url(radio_url, timeout=0) if isinstance(radio_url, str) else radio_url
+        self.endpoint = RobotEndpoint(
+            self.port, key, watchdog_s=watchdog_s, on_watchdog=self._on_watchdog,
+            max_speed=max_speed, max_accel=max_accel, max_omega=max_omega,
+            position_tolerance=position_tolerance,
+        )
+        motor_hz = int(round(float(self.sim.rate_hz)))
+        if not 5 <= motor_hz <= 20:
+            raise DynslamError(f"{world}: lidar rate {self.sim.rate_hz} Hz: the LD-OEM turns at 5..20 Hz")
+        self._cond = threading.Condition()
+        self._latest: Any = None
+        self._latest_seq = 0
+        self._sent_seq = 0
+        self.emulator = LdOemEmulator(
+            host=lidar_host, port=lidar_port, motor_hz=motor_hz, step_deg=step_deg,
+            simulator=self.sim, scan_source=self._scan_source,
+        )
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._in_contact: set[int] = set()
+        self.started_at: float | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    @property
+    def lidar_port(self) -> int:
+        """The emulator's TCP port (after :meth:`start`)."""
+        return self.emulator.port
+
+    def start(self) -> SimulatedRobot:
+        self._running.set()
+        self.emulator.start()
+        self._thread = threading.Thread(target=self._physics, name="sim-robot", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stops the threads and the emulator; closes the modem port if it opened it."""
+        self._running.clear()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(2.0)
+            self._thread = None
+        self.emulator.stop()
+        if self._own_port:
+            try:
+                self.port.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def __enter__(self) -> SimulatedRobot:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # -- the emulator's scans --------------------------------------------------------------
+
+    def _scan_source(self) -> Any:
+        """The next scan not streamed yet; waits for it up to two scan intervals."""
+        with self._cond:
+            end = time.monotonic() + 2.0 * self.interval
+            while self._latest_seq == self._sent_seq and self._running.is_set():
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(left)
+            if self._latest_seq == self._sent_seq:
+                return None
+            self._sent_seq = self._latest_seq
+            return self._latest
+
+    # -- physics ---------------------------------------------------------------------------
+
+    def _on_watchdog(self) -> None:
+        self.truth.watchdog_stops.append(time.monotonic())
+        log.info("sim-robot: watchdog stop at %s", self.pose)
+
+    def _physics(self) -> None:
+        dt = 1.0 / self.rate_hz
+        t0 = time.monotonic()
+        self.started_at = t0
+        next_tick = t0
+        next_scan = t0
+        last = t0
+        try:
+            while self._running.is_set():
+                now = time.monotonic()
+                if now < next_tick:
+                    time.sleep(next_tick - now)
+                    continue
+                next_tick += dt
+                if next_tick < now - dt:  # fell behind (a loaded machine): do not catch up
+                    next_tick = now + dt
+                step = min(now - last, 0.2)
+                last = now
+                self.endpoint.poll(now)
+                twist = self.endpoint.velocity_for(self.pose, now)
+                self.endpoint.update_state(velocity=twist)
+                old = self.pose
+                if step > 0:
+                    p = self.sim.command(float(twist[0]), float(twist[1]), float(twist[2]), step)
+                    self.pose = (float(p[0]), float(p[1]), float(p[2]))
+                self.velocity = (float(twist[0]), float(twist[1]), float(twist[2]))
+                self.truth.distance += math.hypot(self.pose[0] - old[0], self.pose[1] - old[1])
+                self.truth.log.append((now, *self.pose, *self.velocity))
+                if now >= next_scan:
+                    next_scan += self.interval
+                    if next_scan < now - self.interval:
+                        next_scan = now + self.interval
+                    s = self.sim.step()
+                    self._check_movers(s, now)
+                    with self._cond:
+                        self._latest = s
+                        self._latest_seq += 1
+                        self.truth.scans += 1
+                        self._cond.notify_all()
+        except Exception:  # noqa: BLE001 - a dead physics thread must be visible
+            log.exception("sim-robot: physics thread failed")
+            raise
+
+    def _check_movers(self, s: Any, now: float) -> None:
+        x, y = self.pose[0], self.pose[1]
+        touching: set[int] = set()
+        for m in s.movers:
+            r = CART_RADIUS if self.kinds[m["id"]] == "cart" else PERSON_RADIUS
+            gap = math.hypot(m["pose"][0] - x, m["pose"][1] - y) - r - self.robot_radius
+            self.truth.min_gap = min(self.truth.min_gap, gap)
+            if gap < COLLISION_GAP:
+                touching.add(int(m["id"]))
+                if int(m["id"]) not in self._in_contact:
+                    self.truth.collision_log.append((now, int(m["id"]), gap))
+        self.truth.collisions += len(touching - self._in_contact)
+        self._in_contact = touching
+
+    # -- queries ---------------------------------------------------------------------------
+
+    def speed(self) -> float:
+        """Current translational speed (m/s) executed."""
+        return math.hypot(self.velocity[0], self.velocity[1])
+
+    def summary(self) -> dict[str, Any]:
+        """Ground truth and the robot end's counters, as plain data."""
+        st = self.endpoint.stats
+        return {
+            "pose": list(self.pose),
+            "distance_m": self.truth.distance,
+            "scans": self.truth.scans,
+            "profiles_streamed": len(self.emulator.sent_counts),
+            "lidar_connections": self.emulator.connections,
+            "min_gap_m": self.truth.min_gap,
+            "collisions": self.truth.collisions,
+            "watchdog_stops": len(self.truth.watchdog_stops),
+            "mode": self.endpoint.mode.name,
+            "frames_received": st.received,
+            "commands_executed": st.executed,
+            "duplicates": st.duplicates,
+            "heartbeats": st.heartbeats,
+            "rejected": dict(st.rejected),
+            "replies": st.replies,
+            "airtime_s": st.airtime_s,
+        }
+
+
+@dataclass
+class E2EResult:
+    """One end-to-end run (:func:`run_e2e`)."""
+
+    #: The live loop's summary (:class:`dynslam.live.LiveSummary`).
+    live: Any
+    #: :meth:`SimulatedRobot.summary` at the end.
+    robot: dict
+    #: Whether the robot's true position ended within ``goal_tolerance`` of the goal.
+    reached: bool
+    #: Distance (m) from the robot's true final position to the goal.
+    goal_error: float
+    #: Wall seconds of the whole run.
+    wall_s: float
+    #: The robot's true tick log (see :attr:`RobotTruth.log`).
+    truth: np.ndarray
+
+
+def run_e2e(
+    world: str | Path,
+    goal: tuple[float, float],
+    key_file: str | Path,
+    *,
+    seed: int = 0,
+    loss: float = 0.0,
+    radio_seed: int = 1,
+    channel: str = "e2e",
+    watchdog_s: float = 2.0,
+    max_time: float = 60.0,
+    stop_event: threading.Event | None = None,
+    on_cycle: Any = None,
+    during: Any = None,
+    goal_tolerance: float | None = None,
+    **live_options: Any,
+) -> E2EResult:
+    """The live loop against a :class:`SimulatedRobot` in this process: the lidar over TCP on
+    127.0.0.1, the commands over the simulated modem ``lorasim://channel`` with ``loss`` on
+    both sides. ``during(robot)`` runs in a thread alongside (fault injection);
+    ``live_options`` go to :class:`dynslam.live.LiveConfig`."""
+    from dynslam.live import LiveConfig, run_live
+    from dynslam.robot import load_key, lorasim
+
+    lorasim.reset(channel)
+    key = load_key(key_file)
+    opts = f"&loss={loss}" if loss else ""
+    robot = SimulatedRobot(
+        world, seed, key=key, radio_url=f"lorasim://{channel}?side=robot{opts}&seed={radio_seed + 1000}",
+        watchdog_s=watchdog_s,
+    )
+    t0 = time.monotonic()
+    robot.start()
+    helper = None
+    try:
+        config = LiveConfig(
+            lidar_host="127.0.0.1", lidar_port=robot.lidar_port,
+            radio_url=f"lorasim://{channel}?side=host{opts}&seed={radio_seed}", key_file=key_file,
+            mode="goal", goal=(float(goal[0]), float(goal[1])), start=robot.start_pose,
+            max_time=max_time, **live_options,
+        )
+        if during is not None:
+            helper = threading.Thread(target=during, args=(robot,), name="e2e-during", daemon=True)
+            helper.start()
+        summary = run_live(config, stop_event=stop_event, on_cycle=on_cycle)
+    finally:
+        robot.stop()
+        if helper is not None:
+            helper.join(5.0)
+        lorasim.reset(channel)
+    tol = config.navigation.goal_tolerance if goal_tolerance is None else goal_tolerance
+    err = math.dist(robot.pose[:2], goal)
+    return E2EResult(summary, robot.summary(), err <= tol, err, time.monotonic() - t0, robot.truth.array())
+
+
+def _start_pose(sim: Any) -> tuple[float, float, float]:
+    """The world's sensor pose, or the start of its scripted path."""
+    sensor = json.loads(sim.spec_json()).get("sensor", {})
+    path = sensor.get("path") or []
+    if path:
+        return (float(path[0][0]), float(path[0][1]), 0.0)
+    pose = sensor.get("pose", [0.0, 0.0, 0.0])
+    return (float(pose[0]), float(pose[1]), float(pose[2]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line (wired in as `dynslam sim-robot` by dynslam.cli)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``dynslam sim-robot``."""
+    parser.add_argument("--world", default="demo-hall", help="built-in scenario or world file (.toml/.json)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the people's paths and the noise")
+    parser.add_argument("--lidar-host", default="127.0.0.1", help="address the lidar emulator listens on")
+    parser.add_argument("--lidar-port", type=int, default=49152, help="its TCP port (default 49152; 0: any)")
+    parser.add_argument(
+        "--radio", required=True,
+        help="the robot's modem: a serial device or pyserial URL (two processes: one end of a "
+        "socat pty pair; lorasim:// works only inside one process)",
+    )
+    parser.add_argument("--baudrate", type=int, default=9600, help="modem UART speed (default 9600)")
+    parser.add_argument("--key-file", type=Path, default=None, help="link key file (mode 0600); default $DYNSLAM_LORA_KEY(_FILE)")
+    parser.add_argument("--watchdog", type=float, default=2.0, help="robot watchdog in seconds (default 2)")
+    parser.add_argument("--rate", type=float, default=50.0, help="physics ticks per second (default 50)")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    parser.add_argument("--status-interval", type=float, default=5.0, help="seconds between status lines")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Runs the simulated robot until Ctrl-C (or ``--duration``); returns the exit status."""
+    import serial
+
+    import dynslam.robot  # noqa: F401
+    from dynslam.robot import load_key
+
+    key = load_key(args.key_file)
+    port: Any = args.radio
+    if not str(args.radio).startswith("lorasim://"):
+        port = serial.serial_for_url(args.radio, baudrate=args.baudrate, timeout=0)
+    robot = SimulatedRobot(
+        args.world, args.seed, key=key, lidar_host=args.lidar_host, lidar_port=args.lidar_port,
+        radio_url=port, watchdog_s=args.watchdog, rate_hz=args.rate,
+    )
+    robot.start()
+    print(
+        f"simulated robot in {robot.sim.name} at ({robot.start_pose[0]:.2f}, {robot.start_pose[1]:.2f}); "
+        f"lidar on {args.lidar_host}:{robot.lidar_port}, radio {args.radio}, watchdog {args.watchdog:g} s",
+        flush=True,
+    )
+    t0 = time.monotonic()
+    next_status = t0 + args.status_interval
+    try:
+        while args.duration is None or time.monotonic() - t0 < args.duration:
+            time.sleep(0.1)
+            now = time.monotonic()
+            if now >= next_status:
+                next_status += args.status_interval
+                s = robot.summary()
+                print(
+                    f"t {now - t0:6.1f} s  pose ({s['pose'][0]:6.2f}, {s['pose'][1]:6.2f})  "
+                    f"mode {s['mode']}  speed {robot.speed():.2f} m/s  min gap {s['min_gap_m']:.2f} m  "
+                    f"collisions {s['collisions']}  watchdog stops {s['watchdog_stops']}",
+                    flush=True,
+                )
+    except KeyboardInterrupt:
+        pass
+    finally:
+        robot.stop()
+        if port is not args.radio:
+            port.close()
+    print(json.dumps(robot.summary(), default=float), flush=True)
+    return 0

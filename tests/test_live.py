@@ -1,0 +1,330 @@
+"""The live loop end to end: `run_live` against a `SimulatedRobot` over 127.0.0.1 TCP (the real
+LD-OEM client and emulator) and the simulated LoRa modem (the real CommandLink and
+RobotEndpoint), in real time; and its faults: Ctrl-C / stop_event, TCP drops, radio silence.
+
+The lower-level link faults (replayed frames, wrong key, corrupted bytes) are tested in
+tests/test_lora_*.py; the lidar client's in tests/test_lidar_client.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynslam.errors import DynslamError
+from dynslam.live import LiveConfig, _Commander, add_arguments, run_live, simplify_path
+from dynslam.navigation import NavStep
+from dynslam.robot import Mode, lorasim, write_key_file
+from dynslam.sim_robot import SimulatedRobot, run_e2e
+from dynslam.slam import Slam
+
+WORLD = Path(__file__).parent / "data" / "e2e-room.toml"
+GOAL = (2.5, -0.5)
+QUIET = {"status": False, "print_summary": False}
+
+
+@pytest.fixture
+def key_file(tmp_path: Path) -> Path:
+    path = tmp_path / "lora.key"
+    write_key_file(path)
+    return path
+
+
+def wait_moving(robot: SimulatedRobot, speed: float = 0.3, timeout: float = 15.0, after: float = 0.0) -> bool:
+    """Waits until the robot drives (faster than ``speed``) under a command it is guarded for."""
+    end = time.monotonic() + timeout
+    start = time.monotonic()
+    while time.monotonic() < end:
+        if time.monotonic() - start >= after and robot.speed() > speed and robot.endpoint.moving:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def check_sane(r, loss: float) -> None:
+    s = r.live
+    assert s.scans > 100 and s.cycles >= s.scans - s.scans_skipped - 1
+    assert s.ms_per_cycle < 60
+    assert s.paths_sent >= 1 and s.path_frames >= s.paths_sent
+    assert s.paths_sent <= s.commands <= s.path_frames + s.velocities_sent + s.stops_sent
+    assert s.acked + s.failed <= s.commands
+    assert s.frames_sent >= s.commands + s.retries
+    assert s.latency_median_ms is not None and 150 < s.latency_median_ms < 1000
+    assert s.latency_p95_ms >= s.latency_median_ms and s.latency_max_ms >= s.latency_p95_ms
+    assert 0 < s.duty_cycle < 0.25
+    assert sum(s.rejected.values()) == 0 and sum(r.robot["rejected"].values()) == 0
+    assert s.frames_dropped == 0 and s.stop_acked
+    assert r.robot["mode"] == "STOPPED"
+    # The robot executed every acknowledged command (and maybe some whose acks were lost).
+    assert r.robot["commands_executed"] >= s.acked
+    if loss == 0:
+        assert s.failed == 0 and s.retries == 0
+
+
+def test_end_to_end_reaches_the_goal_around_walking_people(key_file: Path) -> None:
+    r = run_e2e(WORLD, GOAL, key_file, seed=0, channel="t-e2e", watchdog_s=2.0, max_time=45.0, **QUIET)
+    s = r.live
+    assert s.reason == "goal" and s.goal_reached, s.format()
+    assert r.reached, f"robot ended {r.goal_error:.2f} m from the goal"
+    assert r.robot["collisions"] == 0 and r.robot["min_gap_m"] > 0.1
+    assert r.robot["lidar_connections"] == 1 and s.reconnects == 0
+    assert r.robot["watchdog_stops"] == 0
+    check_sane(r, 0.0)
+    # Commands were scheduled, not streamed: far fewer than the cycles.
+    assert s.commands < s.cycles / 5
+
+
+def test_end_to_end_with_20_percent_radio_loss(key_file: Path) -> None:
+    r = run_e2e(WORLD, GOAL, key_file, seed=1, loss=0.2, radio_seed=7, channel="t-loss", watchdog_s=2.0,
+                max_time=45.0, **QUIET)
+    s = r.live
+    assert s.goal_reached and r.reached, s.format()
+    assert r.robot["collisions"] == 0
+    check_sane(r, 0.2)
+    # Losses were retried; commands got through within the retry budget (4 attempts).
+    assert s.retries > 0
+    assert s.failed <= 2
+    assert s.latency_max_ms < 4 * 2 * 0.35 * 1000 * 1.1  # 4 attempts, time-outs at most 2t
+
+
+def test_stop_event_mid_run_stops_the_robot_before_returning(key_file: Path) -> None:
+    stop = threading.Event()
+    seen: dict = {}
+
+    def during(robot: SimulatedRobot) -> None:
+        seen["moving"] = wait_moving(robot, after=1.0)
+        seen["at"] = robot.pose
+        stop.set()
+
+    r = run_e2e(WORLD, GOAL, key_file, channel="t-stop", watchdog_s=2.0, max_time=30.0, stop_event=stop,
+                during=during, **QUIET)
+    s = r.live
+    assert seen["moving"]
+    assert s.reason == "stopped" and s.stop_acked
+    assert r.robot["mode"] == "STOPPED"
+    assert not r.reached and math.dist(r.robot["pose"][:2], seen["at"][:2]) < 1.0
+    # The robot stood still at the end (its last ticks), not stopped by its watchdog.
+    assert np.all(r.truth[-5:, 4:7] == 0.0)
+    assert r.robot["watchdog_stops"] == 0
+
+
+def test_ctrl_c_mid_run_stops_the_robot_first(key_file: Path) -> None:
+    def during(robot: SimulatedRobot) -> None:
+        if wait_moving(robot, after=1.0):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    r = run_e2e(WORLD, GOAL, key_file, channel="t-sigint", watchdog_s=2.0, max_time=30.0, during=during, **QUIET)
+    s = r.live
+    assert s.reason == "interrupted" and s.stop_acked, s.format()
+    assert r.robot["mode"] == "STOPPED" and r.robot["watchdog_stops"] == 0
+    assert np.all(r.truth[-5:, 4:7] == 0.0)
+
+
+def test_tcp_drops_mid_frame_and_mid_stream_are_survived(key_file: Path) -> None:
+    notes: dict = {}
+
+    def during(robot: SimulatedRobot) -> None:
+        emu = robot.emulator
+        if not wait_moving(robot, after=1.0):
+            return
+        emu.drop_after(3, mid_frame=True, fraction=0.4)
+        time.sleep(2.5)
+        notes["sent_before_second"] = len(emu.sent_counts)
+        emu.drop_after(2)  # between two frames
+        time.sleep(2.5)
+        notes["sent_after"] = len(emu.sent_counts)
+        notes["partial"] = list(emu.partial_counts)
+
+    r = run_e2e(WORLD, GOAL, key_file, seed=2, channel="t-tcp", watchdog_s=2.0, max_time=45.0, during=during,
+                **QUIET)
+    s = r.live
+    assert s.goal_reached and r.reached, s.format()
+    assert r.robot["lidar_connections"] == 3 and s.reconnects == 2 and s.connection_losses == 2
+    assert s.frames_truncated >= 1 and s.frames_dropped == 0
+    assert notes["sent_after"] > notes["sent_before_second"] + 10  # scans resumed
+    # Nothing complete was lost: the client missed only the profile cut mid-frame and the one
+    # the device had made when it dropped the connection before sending it; every profile
+    # sent whole arrived (the last few may still have been in the socket at shutdown).
+    assert len(notes["partial"]) == 1 and s.profiles_missed == 2
+    assert r.robot["profiles_streamed"] - 3 <= s.scans <= r.robot["profiles_streamed"]
+    assert r.robot["collisions"] == 0
+
+
+def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> None:
+    watchdog = 1.0
+    stop = threading.Event()
+    notes: dict = {}
+
+    def during(robot: SimulatedRobot) -> None:
+        if not wait_moving(robot, after=1.5):
+            stop.set()
+            return
+        ch = lorasim.channel("t-silence")
+        with ch.cond:
+            ch.sides["host"].config.loss = 1.0
+            ch.sides["robot"].config.loss = 1.0
+        notes["silence"] = time.monotonic()
+        end = time.monotonic() + watchdog + 2.0
+        while time.monotonic() < end and robot.speed() > 0:
+            time.sleep(0.01)
+        time.sleep(1.0)
+        notes["last_heard"] = robot.endpoint.last_heard
+        stop.set()
+
+    r = run_e2e(WORLD, GOAL, key_file, channel="t-silence", watchdog_s=watchdog, max_time=30.0, stop_event=stop,
+                during=during, heartbeat_s=watchdog / 3, stop_timeout=1.0, **QUIET)
+    assert "silence" in notes, "the robot never drove"
+    truth = r.truth
+    last_heard = notes["last_heard"]
+    # Frames already on the air when the radio went silent may still arrive (one airtime).
+    assert notes["silence"] - 1.0 < last_heard < notes["silence"] + 0.5
+    after = truth[truth[:, 0] > last_heard]
+    speed = np.hypot(after[:, 4], after[:, 5])
+    assert speed[0] > 0, "it was moving when the radio fell silent"
+    # Stopped at the first tick past the watchdog time, and stayed stopped to the end (the
+    # final stop never arrived either).
+    late = after[:, 0] > last_heard + watchdog
+    assert late.any() and np.all(speed[late] == 0.0)
+    assert np.all(after[late, 6] == 0.0)
+    assert r.robot["watchdog_stops"] >= 1 and r.robot["mode"] == "WATCHDOG_STOP"
+    assert r.live.reason == "stopped" and not r.live.stop_acked
+    assert r.live.failed >= 1
+
+
+# -- pieces ------------------------------------------------------------------------------------
+
+
+class _FakePending:
+    def __init__(self) -> None:
+        self.done = True
+        self.ok = True
+        self.error = None
+
+
+class _FakeStats:
+    watchdog_stops_seen = 0
+
+
+class _FakeLink:
+    def __init__(self) -> None:
+        self.sent: list[tuple] = []
+        self.stats = _FakeStats()
+
+    def send_waypoints(self, points, path_id=None):
+        self.sent.append(("path", [tuple(p) for p in points]))
+        return [_FakePending()]
+
+    def send_velocity(self, vx, vy, omega):
+        self.sent.append(("velocity", (vx, vy, omega)))
+        return _FakePending()
+
+    def stop(self):
+        self.sent.append(("stop",))
+        return _FakePending()
+
+
+def _step(path=None, velocity=(0.0, 0.0), stopped=False, evasive=False, replan=None) -> NavStep:
+    return NavStep(velocity, None if path is None else np.asarray(path, float), replan, stopped, evasive)
+
+
+def test_commander_schedules_paths_stops_and_rate_limited_velocities() -> None:
+    link = _FakeLink()
+    c = _Commander(link, LiveConfig())
+    pose = np.array([0.0, 0.0, 0.0])
+    line = np.column_stack([np.linspace(0, 5, 101), np.zeros(101)])
+    c.update(_step(line, replan="start"), pose, 0.0)
+    # The path ahead of the robot (points within 0.25 m of it left out), simplified.
+    assert link.sent[-1][0] == "path"
+    np.testing.assert_allclose(link.sent[-1][1], [(0.3, 0.0), (5.0, 0.0)])
+    c.update(_step(line, replan="map"), pose, 2.0)  # the same path: nothing sent
+    assert len(link.sent) == 1 and c.paths_kept == 1
+    bent = line.copy()
+    bent[40:60, 1] = 0.6  # a detour: sent again
+    c.update(_step(bent, replan="object"), pose, 3.0)
+    assert len(link.sent) == 2 and link.sent[-1][0] == "path" and len(link.sent[-1][1]) > 2
+    c.update(_step(bent, stopped=True), pose, 3.1)  # the 0.5 m rule: at once
+    assert link.sent[-1] == ("stop",)
+    c.update(_step(bent, stopped=True), pose, 3.2)  # already stopped
+    assert len(link.sent) == 3
+    # Evasive velocities (world frame in, body frame out): at most one every 0.7 s, and only
+    # when changed by more than 0.1 m/s.
+    pose = np.array([0.0, 0.0, math.pi / 2])
+    c.update(_step(bent, velocity=(0.5, 0.0), evasive=True), pose, 4.0)
+    kind, (vx, vy, om) = link.sent[-1]
+    assert kind == "velocity" and abs(vx) < 1e-9 and abs(vy + 0.5) < 1e-9 and om == 0.0
+    c.update(_step(bent, velocity=(0.0, 0.5), evasive=True), pose, 4.3)  # too soon
+    c.update(_step(bent, velocity=(0.55, 0.0), evasive=True), pose, 5.0)  # too small a change
+    assert len(link.sent) == 4
+    c.update(_step(bent, velocity=(0.0, 0.5), evasive=True), pose, 5.1)
+    assert len(link.sent) == 5 and link.sent[-1][0] == "velocity"
+    c.update(_step(bent), pose, 5.5)  # back to the path: waits for the interval
+    assert len(link.sent) == 5
+    c.update(_step(bent), pose, 5.9)
+    assert link.sent[-1][0] == "path"
+    # A failed command or a watchdog stop makes the path go out again.
+    link.stats.watchdog_stops_seen = 1
+    c.update(_step(bent), pose, 7.0)
+    assert link.sent[-1][0] == "path" and len(link.sent) == 7
+    c.update(_step(None), pose, 8.0)  # no path: stop
+    assert link.sent[-1] == ("stop",)
+
+
+def test_simplify_path_keeps_corners_within_tolerance() -> None:
+    pts = np.array([[0, 0], [1, 0.01], [2, 0], [2, 1], [2, 2.0]])
+    out = simplify_path(pts, 0.05)
+    np.testing.assert_allclose(out, [[0, 0], [2, 0], [2, 2]])
+    assert len(simplify_path(pts[:1], 0.05)) == 1
+
+
+def test_slam_can_forget_its_scans() -> None:
+    from dynslam.sim import load_simulator, to_scan
+
+    sim = load_simulator(str(WORLD), 0)
+    keep, forget = Slam(), Slam(keep_scans=False)
+    for _ in range(3):
+        s = sim.step()
+        scan = to_scan(sim, s, np.asarray(sim.angles))
+        a, b = keep.update(scan), forget.update(scan)
+        np.testing.assert_allclose(a, b)
+    assert len(keep.taken) == 3 and forget.taken == ()
+    with pytest.raises(DynslamError, match="keep_scans"):
+        forget.occupancy_map()
+    keep.occupancy_map()
+
+
+def test_command_line_arguments(key_file: Path) -> None:
+    from dynslam import sim_robot
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    args = p.parse_args(["--lidar", "127.0.0.1:5000", "--radio", "lorasim://x?side=host", "--key-file",
+                         str(key_file), "--goal", "1,2"])
+    assert args.goal == "1,2" and not args.explore
+    with pytest.raises(SystemExit):
+        p.parse_args(["--lidar", "h:1", "--radio", "r"])  # neither --goal nor --explore
+    q = argparse.ArgumentParser()
+    sim_robot.add_arguments(q)
+    a = q.parse_args(["--radio", "lorasim://x?side=robot", "--world", str(WORLD), "--duration", "0.5"])
+    assert a.watchdog == 2.0 and a.lidar_port == 49152
+    from dynslam.live import run as live_run
+
+    bad = p.parse_args(["--lidar", "nohost", "--radio", "r", "--goal", "1,2"])
+    with pytest.raises(DynslamError, match="HOST:PORT"):
+        live_run(bad)
+
+
+def test_unreachable_lidar_ends_the_run_with_an_error(key_file: Path) -> None:
+    lorasim.reset("t-nolidar")
+    cfg = LiveConfig(lidar_host="127.0.0.1", lidar_port=1, radio_url="lorasim://t-nolidar?side=host",
+                     key_file=key_file, goal=(1.0, 1.0), connect_timeout=0.2, stop_timeout=0.3, **QUIET)
+    s = run_live(cfg)
+    assert s.reason == "error" and "lidar" in (s.error or "") and not s.stop_acked
+    lorasim.reset("t-nolidar")
