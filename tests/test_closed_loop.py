@@ -1,0 +1,192 @@
+"""Tests of navigation's rules (dynslam.navigation) and the closed loop (dynslam.closed_loop)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynslam import _core
+from dynslam.cli import main
+from dynslam.closed_loop import ClosedLoopConfig, StaticTruth, run
+from dynslam.detection import DynamicObject
+from dynslam.errors import DynslamError
+from dynslam.navigation import NavigationConfig, Navigator, compose
+from dynslam.sim import load_simulator
+
+E2E_ROOM = Path(__file__).parent / "data" / "e2e-room.toml"
+
+
+class _Grid:
+    """A known map: free everywhere in a 10 m x 6 m room, walls around it."""
+
+    def __init__(self) -> None:
+        self.resolution = 0.05
+        self.origin = (-5.0, -3.0)
+        cells = np.zeros((120, 200), dtype=np.int8)
+        cells[0, :] = cells[-1, :] = 100
+        cells[:, 0] = cells[:, -1] = 100
+        self._cells = cells
+
+    def classify(self) -> np.ndarray:
+        return self._cells
+
+
+def _object(x: float, y: float, track: int | None = None) -> DynamicObject:
+    return DynamicObject(
+        points=np.array([[x, y]]),
+        bbox=(x - 0.15, y - 0.15, x + 0.15, y + 0.15),
+        center=(x, y),
+        stamp=0.0,
+        scan_index=0,
+        track=track,
+        confirmed=track is not None,
+        velocity=None,
+    )
+
+
+def _navigator(goal: tuple[float, float]) -> Navigator:
+    nav = Navigator(NavigationConfig(), mode="goal", goal=goal)
+    nav.set_map(_Grid())
+    return nav
+
+
+def _min_distance(path: np.ndarray, point: tuple[float, float]) -> float:
+    return float(np.min(np.hypot(path[:, 0] - point[0], path[:, 1] - point[1])))
+
+
+def test_an_object_ahead_on_the_path_stops_the_robot_and_a_new_path_keeps_clear() -> None:
+    nav = _navigator((4.0, 0.0))
+    pose = np.array([-4.0, 0.0, 0.0])
+    first = nav.step(pose, (0.0, 0.0), [], {}, 0.0)
+    assert first.replan == "start" and first.path is not None and not first.stopped
+    assert math.hypot(*first.velocity) > 0.0
+    # A person standing (a confirmed track, not moving) 3 m ahead on the straight path.
+    person = (-1.0, 0.0)
+    assert _min_distance(first.path, person) < 0.5
+    tracks = {7: {"id": 7, "confirmed": True, "velocity_known": True, "position": person, "velocity": (0.0, 0.0)}}
+    step = nav.step(pose, (0.3, 0.0), [_object(*person, track=7)], tracks, 0.1)
+    assert nav.stops == 1
+    assert step.replan == "object"
+    assert step.path is not None
+    # The new path keeps more than the 0.5 m of the rule from the object's centre.
+    assert _min_distance(step.path, person) > 0.5
+    # And the robot drives on along it, away from the person's side.
+    later = nav.step(pose, step.velocity, [_object(*person, track=7)], tracks, 0.2)
+    assert not later.stopped and math.hypot(*later.velocity) > 0.0
+
+
+def test_an_object_near_the_path_while_no_way_around_keeps_the_robot_stopped() -> None:
+    nav = _navigator((4.0, 0.0))
+    pose = np.array([-4.0, 0.0, 0.0])
+    nav.step(pose, (0.0, 0.0), [], {}, 0.0)
+    # A wall of people standing across the whole room (confirmed tracks): no path.
+    ys = np.arange(-2.7, 2.8, 0.3)
+    people = [_object(-1.0, y, track=k) for k, y in enumerate(ys)]
+    tracks = {
+        k: {"id": k, "confirmed": True, "velocity_known": True, "position": (-1.0, y), "velocity": (0.0, 0.0)}
+        for k, y in enumerate(ys)
+    }
+    step = nav.step(pose, (0.3, 0.0), people, tracks, 0.1)
+    assert step.stopped and step.path is None
+    assert step.velocity == (0.0, 0.0)
+    assert nav.stops == 1
+    # Still blocked a cycle later: still stopped, and counted as one stop.
+    step = nav.step(pose, (0.0, 0.0), people, tracks, 0.2)
+    assert step.velocity == (0.0, 0.0) and nav.stops == 1
+
+
+def test_an_object_on_the_goal_makes_the_robot_drive_to_a_free_goal_beside_it() -> None:
+    goal = (3.0, 1.0)
+    nav = _navigator(goal)
+    pose = np.array([-4.0, 0.0, 0.0])
+    nav.step(pose, (0.0, 0.0), [], {}, 0.0)
+    assert nav.goal == goal
+    blocker = _object(*goal)
+    step = nav.step(pose, (0.0, 0.0), [blocker], {}, 0.1)
+    assert nav.goal != goal
+    assert nav.goal is not None and math.dist(nav.goal, goal) <= NavigationConfig().blocked_goal_radius
+    # The chosen goal is free of the object and its inflation.
+    assert nav.nav_map.is_free(*nav.goal)
+    assert step.replan == "goal"
+    # Once the object has gone the goal asked for is back.
+    nav.step(pose, (0.0, 0.0), [], {}, 0.2)
+    assert nav.goal == goal
+
+
+def test_compose_is_the_se2_product() -> None:
+    a = np.array([1.0, 2.0, math.pi / 2])
+    b = np.array([1.0, 0.0, math.pi / 2])
+    np.testing.assert_allclose(compose(a, b), [1.0, 3.0, math.pi], atol=1e-12)
+
+
+def test_static_truth_measures_clearance_paths_and_coverage() -> None:
+    sim = load_simulator(str(E2E_ROOM), 0)
+    truth = StaticTruth(sim, np.array([-4.5, -0.5, 0.0]), 0.3)
+    assert truth.clearance_at(-4.5, -0.5) > 0.3
+    length = truth.shortest_path_length((-4.5, -0.5), (2.5, -0.5))
+    assert length is not None and length >= 7.0 - 1e-6
+    assert truth.reachable.any()
+
+
+def test_closed_loop_reaches_a_goal_among_walking_people_without_collision() -> None:
+    result = run(ClosedLoopConfig(scenario=str(E2E_ROOM), seed=0, mode="goal", goal=(2.5, -0.5), max_time=60.0))
+    m = result.metrics
+    assert m.goal_reached, m
+    assert m.collisions == 0
+    assert m.min_mover_gap > 0.1
+    assert m.path_ratio is not None and 1.0 <= m.path_ratio < 2.0
+    assert m.pose_rmse < 0.1
+    assert math.isfinite(m.ms_per_cycle)
+    # The run's record holds what the summary picture needs.
+    assert len(result.record.trajectory) == m.cycles
+    assert result.record.grid.cells.ndim == 2
+
+
+def test_bad_closed_loop_configs_are_errors() -> None:
+    with pytest.raises(DynslamError, match="needs a goal"):
+        run(ClosedLoopConfig(mode="goal", goal=None))
+    with pytest.raises(DynslamError, match="max_time"):
+        run(ClosedLoopConfig(max_time=float("nan")))
+    with pytest.raises(DynslamError, match="mode"):
+        run(ClosedLoopConfig(mode="dance"))  # type: ignore[arg-type]
+
+
+def test_demo_writes_a_recording_with_the_expected_entities_and_a_picture(tmp_path: Path, capsys) -> None:
+    from rerun.chunk import RrdReader
+
+    assert main(["demo", "--out", str(tmp_path), "--max-time", "20", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "collisions" in out and "coverage" in out
+    rrd = tmp_path / "demo.rrd"
+    png = tmp_path / "summary.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    entities = {chunk.entity_path for chunk in RrdReader(str(rrd)).stream().to_chunks()}
+    for entity in (
+        "/world/map",
+        "/world/scan/static",
+        "/world/scan/dynamic",
+        "/world/objects",
+        "/world/predictions",
+        "/world/path",
+        "/world/robot",
+        "/world/people_truth",
+        "/metrics/cycle_ms",
+    ):
+        assert entity in entities, (entity, sorted(entities))
+
+
+def test_navigate_rejects_a_malformed_goal(capsys) -> None:
+    assert main(["navigate", "--goal", "nowhere", "--no-rerun", "--quiet"]) == 2
+    assert "--goal" in capsys.readouterr().err
+
+
+def test_simulator_clearance_grid_is_exposed() -> None:
+    sim = _core.Simulator.scenario("demo-hall", 0)
+    x0, y0, x1, y1 = sim.static_bounds()
+    assert (x0, y0, x1, y1) == pytest.approx((-12.0, -8.0, 12.0, 8.0))
+    grid = sim.static_clearance((x0, y0), 10, 10, 0.5)
+    # Cell (0, 0) is centred 0.25 m from both outer walls.
+    assert grid.shape == (10, 10) and float(grid[0, 0]) == pytest.approx(0.25, abs=1e-6)
