@@ -99,6 +99,13 @@ def write_summary_png(run: RunRecord, path: str | Path, *, dpi: int = 110) -> Pa
             interpolation="nearest",
             zorder=0,
         )
+        # Frame the known part of the map (and everything drawn on it), not the unknown margin
+        # a growing grid carries.
+        known_y, known_x = np.nonzero(cells != -1)
+        if known_x.size:
+            pad = 1.0
+            ax.set_xlim(ox + known_x.min() * res - pad, ox + (known_x.max() + 1) * res + pad)
+            ax.set_ylim(oy + known_y.min() * res - pad, oy + (known_y.max() + 1) * res + pad)
 
     cmap = _track_cmap()
     for k, (mid, tr) in enumerate(sorted(run.mover_tracks.items())):
@@ -148,7 +155,7 @@ def write_summary_png(run: RunRecord, path: str | Path, *, dpi: int = 110) -> Pa
         )
         handles.append(h_stop)
 
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(run.title or "dynslam run")

@@ -278,7 +278,7 @@ fn rollout(
     let dv_max = config.max_accel * config.step;
     let (mut p, mut v) = (start, current);
     let mut out = Rollout { clearance: f64::INFINITY, intrusion: 0.0, hits_static: false };
-    let mut account = |p: Point2<f64>, t: f64, out: &mut Rollout| {
+    let account = |p: Point2<f64>, t: f64, out: &mut Rollout| {
         for m in movers {
             // The footprint grows with the time ahead: people change pace and course.
             let grown = m.radius + GROWTH_PER_S * t;
