@@ -313,5 +313,5 @@ def choose_velocity(
     max_accel: float = 0.8,
     directions: int = 16,
 ) -> tuple[float, float, float, bool]:
-    """A safe velocity near ``wanted`` against movers (M, 5: x, y, vx, vy, radius) and lethal
+    """A safe velocity near ``wanted`` against movers (M, 6: x, y, vx, vy, radius, half_length) and lethal
     cells; returns (vx, vy, clearance, evasive)."""

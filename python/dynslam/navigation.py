@@ -100,6 +100,9 @@ class NavigationConfig:
     avoid_horizon: float = 3.0
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1
+    #: Extra berth (m per m/s of a mover's speed) its footprint gets in the navigation map: a
+    #: cart at 1.8 m/s is kept 0.54 m further off than a standing person.
+    plan_speed_berth: float = 0.3
     #: Speed (m/s) assumed, towards the robot, for an object whose track is not confirmed yet.
     unknown_speed: float = 1.0
 
@@ -127,6 +130,8 @@ class _Obstacle:
     radius: float
     vx: float
     vy: float
+    #: Half length (m) of the footprint's axis along the velocity (a capsule; 0: a disc).
+    half_length: float = 0.0
 
 
 class Navigator:
@@ -160,8 +165,8 @@ class Navigator:
         self._held = False
         self._planned_once = False
         self._frontier_cells: np.ndarray | None = None
-        # Largest footprint radius each live track has shown.
-        self._extent: dict[int, float] = {}
+        # Largest half extents (along, across its velocity) each live track has shown.
+        self._extent: dict[int, tuple[float, float]] = {}
         # Frontier goals the planner found no path to, left out until the stamp given.
         self._excluded: list[tuple[float, float, float]] = []
 
@@ -223,8 +228,14 @@ class Navigator:
         if self._map is None or self.finished:
             return NavStep((0.0, 0.0), self._path, None, False, False)
         obstacles = self._obstacles(objects, tracks, here)
+        # Plans keep a berth from fast movers' predicted lanes that grows with their speed.
         self._map.set_dynamic_objects(
-            [(o.x, o.y, o.radius, o.vx, o.vy) for o in obstacles], cfg.prediction_horizon, cfg.prediction_step
+            [
+                (o.x, o.y, o.radius + o.half_length + cfg.plan_speed_berth * math.hypot(o.vx, o.vy), o.vx, o.vy)
+                for o in obstacles
+            ],
+            cfg.prediction_horizon,
+            cfg.prediction_step,
         )
         replan = self._choose_goal(here, now)
         if self.goal is None:
@@ -282,16 +293,28 @@ class Navigator:
             radius = visible
             cx, cy = o.center
             track = tracks.get(o.track) if o.track is not None else None
+            half_length = 0.0
             if track is not None and track.get("confirmed"):
                 vx, vy = track["velocity"]
-                # A cart seen end-on shows only its front: keep the largest extent the track
-                # has shown, and put the footprint behind the face seen, where the body is.
-                radius = max(visible, self._extent.get(o.track, 0.0))
-                self._extent[o.track] = radius
                 speed = math.hypot(vx, vy)
                 if speed > 0.3:
-                    cx -= (radius - visible) * vx / speed
-                    cy -= (radius - visible) * vy / speed
+                    # Extents along and across the way it moves, the largest the track has
+                    # shown: a cart seen end-on shows only its front. The footprint is a
+                    # capsule of that length, put behind the face seen, where the body is.
+                    ux, uy = vx / speed, vy / speed
+                    pts = np.asarray(o.points, dtype=np.float64).reshape(-1, 2)
+                    along = pts @ np.array([ux, uy])
+                    across = pts @ np.array([-uy, ux])
+                    seen_along = 0.5 * float(np.ptp(along)) if len(pts) else 0.0
+                    seen_across = 0.5 * float(np.ptp(across)) if len(pts) else 0.0
+                    prev_along, prev_across = self._extent.get(o.track, (0.0, 0.0))
+                    ext_along, ext_across = max(seen_along, prev_along), max(seen_across, prev_across)
+                    self._extent[o.track] = (ext_along, ext_across)
+                    radius = min(max(ext_across, cfg.min_object_radius), cfg.max_object_radius)
+                    half_length = min(max(ext_along - radius, 0.0), cfg.max_object_radius)
+                    back = ext_along - seen_along
+                    cx -= back * ux
+                    cy -= back * uy
             else:
                 # Just seen (from behind a shelf, say) and nothing known of its motion yet:
                 # take it as walking at the robot until the tracker knows better.
@@ -300,13 +323,15 @@ class Navigator:
                 vx, vy = (cfg.unknown_speed * dx / d, cfg.unknown_speed * dy / d) if d > 1e-6 else (0.0, 0.0)
             if o.track is not None:
                 seen.add(o.track)
-            out.append(_Obstacle(cx, cy, radius, vx, vy))
+            out.append(_Obstacle(cx, cy, radius, vx, vy, half_length))
         for tid, t in tracks.items():
             if tid in seen or not t.get("confirmed"):
                 continue
             vx, vy = t["velocity"]
-            radius = max(cfg.min_object_radius + 0.1, self._extent.get(tid, 0.0))
-            out.append(_Obstacle(t["position"][0], t["position"][1], radius, vx, vy))
+            along, across = self._extent.get(tid, (0.0, 0.0))
+            radius = min(max(across, cfg.min_object_radius + 0.1), cfg.max_object_radius)
+            half_length = min(max(along - radius, 0.0), cfg.max_object_radius)
+            out.append(_Obstacle(t["position"][0], t["position"][1], radius, vx, vy, half_length))
         live = set(tracks)
         self._extent = {k: v for k, v in self._extent.items() if k in live}
         return out
@@ -448,9 +473,12 @@ class Navigator:
         # Faster movers get a wider berth: their predictions err by more, and a cart at 2 m/s
         # closes 0.5 m in a quarter of a second.
         movers = np.array(
-            [[o.x, o.y, o.vx, o.vy, o.radius + cfg.speed_berth * math.hypot(o.vx, o.vy)] for o in obstacles],
+            [
+                [o.x, o.y, o.vx, o.vy, o.radius + cfg.speed_berth * math.hypot(o.vx, o.vy), o.half_length]
+                for o in obstacles
+            ],
             dtype=np.float64,
-        ).reshape(-1, 5)
+        ).reshape(-1, 6)
         vx, vy, _clearance, evasive = _core.choose_velocity(
             here,
             current,

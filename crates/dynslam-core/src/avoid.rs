@@ -18,14 +18,36 @@ use nalgebra::{Point2, Vector2};
 use crate::error::{finite, CoreError, Result};
 
 /// A moving object as the tracker predicts it: constant velocity from its current position.
+/// Its footprint is a capsule: the points within `radius` of the segment of `half_length` on
+/// either side of the centre along the velocity (a disc when `half_length` is 0 or the object
+/// stands still), so that a cart 1.2 m long and 0.7 m wide is not a disc 1.4 m across.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MovingObstacle {
     /// Current centre (m).
     pub position: Point2<f64>,
     /// Velocity (m/s).
     pub velocity: Vector2<f64>,
-    /// Radius of its footprint (m).
+    /// Radius of its footprint around its axis (m).
     pub radius: f64,
+    /// Half the length of its axis along the velocity (m).
+    pub half_length: f64,
+}
+
+/// Below this speed (m/s) a mover's heading is unknown and its footprint a disc.
+const HEADING_SPEED: f64 = 0.2;
+
+impl MovingObstacle {
+    /// Distance from `p` to the footprint's axis at time `t` (centre moved by the velocity).
+    fn axis_distance(&self, p: Point2<f64>, t: f64) -> f64 {
+        let centre = self.position + self.velocity * t;
+        let speed = self.velocity.norm();
+        if self.half_length <= 0.0 || speed < HEADING_SPEED {
+            return (p - centre).norm() - self.half_length.max(0.0);
+        }
+        let axis = self.velocity / speed;
+        let along = (p - centre).dot(&axis).clamp(-self.half_length, self.half_length);
+        (p - (centre + axis * along)).norm()
+    }
 }
 
 /// Static cells the robot's centre must not enter: a row-major mask, row 0 at the bottom.
@@ -185,15 +207,18 @@ pub fn choose_velocity(
             ("vx", m.velocity.x),
             ("vy", m.velocity.y),
             ("radius", m.radius),
+            ("half_length", m.half_length),
         ] {
             finite(&format!("movers[{i}].{name}"), v)?;
         }
-        if m.radius < 0.0 {
-            return Err(CoreError::OutOfRange {
-                field: format!("movers[{i}].radius"),
-                value: m.radius,
-                expected: ">= 0".into(),
-            });
+        for (name, v) in [("radius", m.radius), ("half_length", m.half_length)] {
+            if v < 0.0 {
+                return Err(CoreError::OutOfRange {
+                    field: format!("movers[{i}].{name}"),
+                    value: v,
+                    expected: ">= 0".into(),
+                });
+            }
         }
     }
     if let Some(l) = lethal {
@@ -282,7 +307,7 @@ fn rollout(
         for m in movers {
             // The footprint grows with the time ahead: people change pace and course.
             let grown = m.radius + GROWTH_PER_S * t;
-            let gap = (p - (m.position + m.velocity * t)).norm() - grown - config.robot_radius;
+            let gap = m.axis_distance(p, t) - grown - config.robot_radius;
             out.clearance = out.clearance.min(gap);
             if gap < config.margin {
                 let depth = config.margin - gap;
@@ -311,7 +336,7 @@ mod tests {
     use super::*;
 
     fn walker(x: f64, y: f64, vx: f64, vy: f64) -> MovingObstacle {
-        MovingObstacle { position: Point2::new(x, y), velocity: Vector2::new(vx, vy), radius: 0.25 }
+        MovingObstacle { position: Point2::new(x, y), velocity: Vector2::new(vx, vy), radius: 0.25, half_length: 0.0 }
     }
 
     #[test]
@@ -347,9 +372,27 @@ mod tests {
     }
 
     #[test]
+    fn a_cart_is_a_capsule_along_its_way_not_a_wide_disc() {
+        // A cart 1.2 m long, 0.7 m wide, driving along x at 2 m/s, 0.9 m beside the robot's lane.
+        let cart = MovingObstacle { position: Point2::new(-3.0, 0.9), velocity: Vector2::new(2.0, 0.0), radius: 0.35, half_length: 0.25 };
+        // Beside its axis the gap is 0.9 - 0.35; ahead of it, the length counts.
+        assert!((cart.axis_distance(Point2::new(-3.0, 0.0), 0.0) - 0.9).abs() < 1e-12);
+        assert!((cart.axis_distance(Point2::new(-1.0, 0.9), 0.0) - 1.75).abs() < 1e-12);
+        // Standing still it is a disc of the half length plus its radius.
+        let still = MovingObstacle { velocity: Vector2::zeros(), ..cart };
+        assert!((still.axis_distance(Point2::new(-3.0, 0.0), 0.0) - 0.65).abs() < 1e-12);
+        // The robot in its lane, going along, keeps going: the capsule leaves the lane clear.
+        let c = AvoidConfig { margin: 0.1, ..AvoidConfig::default() };
+        let wanted = Vector2::new(0.5, 0.0);
+        let choice = choose_velocity(Point2::origin(), wanted, wanted, &[cart], None, &c).expect("ok");
+        assert!(choice.velocity.y.abs() < 0.2, "{choice:?}");
+    }
+
+    #[test]
     fn bad_input_is_an_error_naming_it() {
         let c = AvoidConfig::default();
-        let movers = [MovingObstacle { position: Point2::new(f64::NAN, 0.0), velocity: Vector2::zeros(), radius: 0.2 }];
+        let movers =
+            [MovingObstacle { position: Point2::new(f64::NAN, 0.0), velocity: Vector2::zeros(), radius: 0.2, half_length: 0.0 }];
         let err = choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &movers, None, &c).unwrap_err();
         assert!(err.to_string().contains("movers[0].x"), "{err}");
         let bad = AvoidConfig { horizon: 0.0, ..c };

@@ -7,8 +7,8 @@ use pyo3::prelude::*;
 
 use crate::{to_py_err, DynslamError};
 
-/// Picks a safe velocity near `wanted` (see dynslam_core::avoid). `movers` is an (M, 5) array of
-/// x, y, vx, vy, radius; `lethal` an optional (H, W) uint8 mask of static cells the robot's centre
+/// Picks a safe velocity near `wanted` (see dynslam_core::avoid). `movers` is an (M, 6) array of
+/// x, y, vx, vy, radius, half_length (a capsule along the velocity); `lethal` an optional (H, W) uint8 mask of static cells the robot's centre
 /// must not enter, row 0 at the bottom, its lower-left corner at `origin`. Returns
 /// (vx, vy, clearance, evasive).
 #[pyfunction]
@@ -34,8 +34,8 @@ fn choose_velocity(
     directions: usize,
 ) -> PyResult<(f64, f64, f64, bool)> {
     let shape = movers.shape();
-    if shape[1] != 5 {
-        return Err(DynslamError::new_err(format!("movers: expected shape (M, 5), got ({}, {})", shape[0], shape[1])));
+    if shape[1] != 6 {
+        return Err(DynslamError::new_err(format!("movers: expected shape (M, 6), got ({}, {})", shape[0], shape[1])));
     }
     let movers: Vec<MovingObstacle> = movers
         .as_array()
@@ -45,6 +45,7 @@ fn choose_velocity(
             position: Point2::new(r[0], r[1]),
             velocity: Vector2::new(r[2], r[3]),
             radius: r[4],
+            half_length: r[5],
         })
         .collect();
     let (cells, width, height) = match &lethal {
