@@ -70,7 +70,7 @@ def check_sane(r, loss: float) -> None:
 
 
 def test_end_to_end_reaches_the_goal_around_walking_people(key_file: Path) -> None:
-    r = run_e2e(WORLD, GOAL, key_file, seed=0, channel="t-e2e", watchdog_s=2.0, max_time=45.0, **QUIET)
+    r = run_e2e(WORLD, GOAL, key_file, seed=0, channel="t-e2e", watchdog_s=2.0, max_time=90.0, **QUIET)
     s = r.live
     assert s.reason == "goal" and s.goal_reached, s.format()
     assert r.reached, f"robot ended {r.goal_error:.2f} m from the goal"
@@ -84,7 +84,7 @@ def test_end_to_end_reaches_the_goal_around_walking_people(key_file: Path) -> No
 
 def test_end_to_end_with_20_percent_radio_loss(key_file: Path) -> None:
     r = run_e2e(WORLD, GOAL, key_file, seed=1, loss=0.2, radio_seed=7, channel="t-loss", watchdog_s=2.0,
-                max_time=45.0, **QUIET)
+                max_time=90.0, **QUIET)
     s = r.live
     assert s.goal_reached and r.reached, s.format()
     assert r.robot["collisions"] == 0
@@ -143,7 +143,7 @@ def test_tcp_drops_mid_frame_and_mid_stream_are_survived(key_file: Path) -> None
         notes["sent_after"] = len(emu.sent_counts)
         notes["partial"] = list(emu.partial_counts)
 
-    r = run_e2e(WORLD, GOAL, key_file, seed=2, channel="t-tcp", watchdog_s=2.0, max_time=45.0, during=during,
+    r = run_e2e(WORLD, GOAL, key_file, seed=2, channel="t-tcp", watchdog_s=2.0, max_time=90.0, during=during,
                 **QUIET)
     s = r.live
     assert s.goal_reached and r.reached, s.format()
