@@ -20,10 +20,10 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 
 from dynslam import _core
-from dynslam.detection import Detector, DetectorConfig
+from dynslam.detection import DetectorConfig
 from dynslam.errors import DynslamError
-from dynslam.mapping import dynamic_mask
 from dynslam.navigation import Navigator, NavigationConfig, compose
+from dynslam.pipeline import Perception
 from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord, RunRecord
 from dynslam.sim import load_simulator, to_scan
 from dynslam.slam import Slam
@@ -255,10 +255,12 @@ def run(
     if goal is not None and not all(math.isfinite(v) for v in goal):
         raise DynslamError(f"goal must be finite, got {config.goal}")
 
-    slam = Slam() if config.use_slam else None
-    detector = Detector(config.detector)
-    grid = _core.OccupancyGrid(config.resolution, max_free_range=nav_cfg.sensor_range + 1.0)
     navigator = Navigator(nav_cfg, mode=config.mode, goal=goal)
+    perception = Perception(
+        navigator, start, slam=Slam() if config.use_slam else None, detector=config.detector,
+        resolution=config.resolution,
+    )
+    detector, grid = perception.detector, perception.grid
     odometry = _Odometry(config.odometry_noise, config.seed)
 
     velocity = np.zeros(2)  # commanded world-frame velocity after the acceleration limit
@@ -275,7 +277,6 @@ def run(
     goal_time: float | None = None
     evasive_cycles = 0
     path_length = 0.0
-    grid_dirty_since = -math.inf
     snapshot: GridSnapshot | None = None
     index = 0
     stamp = 0.0
@@ -286,25 +287,9 @@ def run(
         t0 = time.perf_counter()
         scan = to_scan(sim, s, angles)
         true_pose = np.asarray(s.pose, dtype=np.float64)
-        if slam is not None:
-            local = slam.update(scan, odometry=odometry.pose.copy())
-            pose = compose(start, local)
-        else:
-            pose = true_pose
-        objects = detector.update(scan, pose)
-        mask = dynamic_mask(scan, pose, objects)
-        mask[detector.moving_beams()] = True
-        # No-return beams carve no free space: a dropped return in front of a wall would clear
-        # the cells behind it, and the frontiers there could never be reached.
-        ranges = np.where(scan.valid, scan.ranges, np.nan)
-        grid.integrate(ranges, angles, [float(v) for v in pose], scan.range_min, scan.range_max, exclude=mask)
-        map_rebuilt = False
-        if stamp - grid_dirty_since >= nav_cfg.map_period:
-            navigator.set_map(grid)
-            grid_dirty_since = stamp
-            map_rebuilt = True
-        tracks = {t["id"]: t for t in detector.tracks()}
-        step = navigator.step(pose, velocity, objects, tracks, stamp)
+        seen = perception.step(scan, odometry=odometry.pose.copy(), pose=true_pose)
+        pose, objects, mask, map_rebuilt = seen.pose, seen.objects, seen.dynamic, seen.map_rebuilt
+        step = navigator.step(pose, velocity, objects, seen.tracks, stamp)
         # The acceleration limit of the platform, then the body-frame twist the robot executes.
         dv = np.asarray(step.velocity) - velocity
         limit = nav_cfg.max_accel * dt

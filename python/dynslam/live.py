@@ -2,11 +2,11 @@
 tracking -> navigation -> commands over the LoRa link, with rerun, a status line and a clean
 shutdown.
 
-:func:`run_live` wires the pieces exactly as the simulator's loop does
-(:func:`dynslam.closed_loop.run`): each scan goes through :class:`~dynslam.slam.Slam` (the world
-pose is ``compose(start, slam_pose)``), the :class:`~dynslam.detection.Detector`, the occupancy
-grid (dynamic returns left out), and the :class:`~dynslam.navigation.Navigator` (map rebuilt
-every ``map_period``). Scans come from :class:`~dynslam.lidar.LdOemClient`, which reconnects by
+:func:`run_live` runs each scan through the same :class:`~dynslam.pipeline.Perception` as the
+simulator's loop (:func:`dynslam.closed_loop.run`): SLAM (the world pose is
+``compose(start, slam_pose)``), the detector, the occupancy grid (dynamic returns left out) and
+the navigator's map (rebuilt every ``map_period``), then the
+:class:`~dynslam.navigation.Navigator`. Scans come from :class:`~dynslam.lidar.LdOemClient`, which reconnects by
 itself; commands go through :class:`~dynslam.robot.CommandLink` polled in a background thread.
 
 **What is sent over LoRa, and when** (the radio carries about 1.5 velocity frames a second at
@@ -515,12 +515,10 @@ def run_live(
     import serial
 
     import dynslam.robot  # noqa: F401 - registers lorasim://
-    from dynslam import _core
-    from dynslam.detection import Detector
     from dynslam.lidar import LdOemClient
     from dynslam.lidar.protocol import LidarConnectionError, LidarError
-    from dynslam.mapping import dynamic_mask
-    from dynslam.navigation import Navigator, compose
+    from dynslam.navigation import Navigator
+    from dynslam.pipeline import Perception
     from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord, RunRecord
     from dynslam.robot import CommandLink, DutyCycleBudget, DutyCycleExceeded, LinkError, load_key
     from dynslam.slam import Slam
@@ -566,10 +564,11 @@ def run_live(
         range_min=cfg.range_min, range_max=cfg.range_max,
     )
 
-    slam = Slam(keep_scans=False)
-    detector = Detector(cfg.detector)
-    grid = _core.OccupancyGrid(cfg.resolution, max_free_range=nav_cfg.sensor_range + 1.0)
     navigator = Navigator(nav_cfg, mode=cfg.mode, goal=goal)
+    perception = Perception(
+        navigator, start, slam=Slam(keep_scans=False), detector=cfg.detector, resolution=cfg.resolution
+    )
+    detector, grid = perception.detector, perception.grid
 
     t_start = time.monotonic()
     last_scan = [t_start]
@@ -611,7 +610,6 @@ def run_live(
     last_mono = 0.0
     delay_min = math.inf
     poses_t: deque[tuple[float, np.ndarray]] = deque(maxlen=8)
-    last_map = -math.inf
     goal_time: float | None = None
     settle_since: float | None = None
     index = 0
@@ -657,19 +655,9 @@ def run_live(
             stamp = s_t
 
             t0 = time.perf_counter()
-            local = slam.update(scan)
-            pose = compose(start, local)
-            objects = detector.update(scan, pose)
-            mask = dynamic_mask(scan, pose, objects)
-            mask[detector.moving_beams()] = True
-            angles = scan.angles
-            grid.integrate(scan.ranges, angles, [float(v) for v in pose], scan.range_min, scan.range_max, exclude=mask)
-            map_rebuilt = False
-            if stamp - last_map >= nav_cfg.map_period:
-                navigator.set_map(grid)
-                last_map = stamp
-                map_rebuilt = True
-            tracks = {t["id"]: t for t in detector.tracks()}
+            seen = perception.step(scan)
+            pose, objects, mask, tracks = seen.pose, seen.objects, seen.dynamic, seen.tracks
+            map_rebuilt = seen.map_rebuilt
             poses_t.append((stamp, pose.copy()))
             t_old, p_old = poses_t[0]
             velocity = (pose[:2] - p_old[:2]) / (stamp - t_old) if stamp - t_old > 1e-3 else np.zeros(2)

@@ -1,0 +1,86 @@
+"""The perception half of a cycle, shared by the simulator's closed loop and the live robot:
+scan -> pose (SLAM, or given) -> detection and tracking -> occupancy grid without the dynamic
+returns -> the navigator's map, rebuilt every ``map_period`` seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dynslam import _core
+from dynslam.datasets import Scan
+from dynslam.detection import Detector, DetectorConfig, DynamicObject
+from dynslam.errors import DynslamError
+from dynslam.mapping import dynamic_mask
+from dynslam.navigation import Navigator, compose
+from dynslam.slam import Slam
+
+__all__ = ["Perception", "Perceived"]
+
+
+@dataclass
+class Perceived:
+    """What :meth:`Perception.step` made of one scan."""
+
+    #: Laser pose [x, y, theta] in the world frame.
+    pose: np.ndarray
+    #: Dynamic objects detected in the scan.
+    objects: list[DynamicObject]
+    #: Per beam: whether its return was left out of the occupied cells (dynamic).
+    dynamic: np.ndarray
+    #: The tracker's live tracks, by id.
+    tracks: dict[int, dict[str, Any]]
+    #: Whether the navigator's map was rebuilt from the grid in this cycle.
+    map_rebuilt: bool
+
+
+class Perception:
+    """SLAM (optional), the detector, the occupancy grid and the navigator's map of one robot.
+
+    ``start`` is the laser's pose in the world frame at the first scan; SLAM's poses (the first
+    scan at [0 0 0]) are composed onto it.
+    """
+
+    def __init__(
+        self,
+        navigator: Navigator,
+        start: np.ndarray,
+        *,
+        slam: Slam | None,
+        detector: DetectorConfig,
+        resolution: float,
+    ) -> None:
+        cfg = navigator.config
+        self.navigator = navigator
+        self.start = np.asarray(start, dtype=np.float64)
+        self.slam = slam
+        self.detector = Detector(detector)
+        self.grid = _core.OccupancyGrid(resolution, max_free_range=cfg.sensor_range + 1.0)
+        self._last_map = -np.inf
+
+    def step(self, scan: Scan, *, odometry: np.ndarray | None = None, pose: np.ndarray | None = None) -> Perceived:
+        """One scan: its world pose from SLAM (or ``pose`` when there is no SLAM), its dynamic
+        objects, the grid updated without them, and the navigator's map when it is due."""
+        if self.slam is not None:
+            pose = compose(self.start, self.slam.update(scan, odometry=odometry))
+        elif pose is None:
+            raise DynslamError(f"{scan.origin or 'scan'}: no SLAM and no pose given")
+        pose = np.asarray(pose, dtype=np.float64)
+        objects = self.detector.update(scan, pose)
+        dynamic = dynamic_mask(scan, pose, objects)
+        dynamic[self.detector.moving_beams()] = True
+        # No-return beams carve no free space: a dropped return in front of a wall would clear
+        # the cells behind it, and the frontiers there could never be reached.
+        ranges = np.where(scan.valid, scan.ranges, np.nan)
+        self.grid.integrate(
+            ranges, scan.angles, [float(v) for v in pose], scan.range_min, scan.range_max, exclude=dynamic
+        )
+        map_rebuilt = scan.stamp - self._last_map >= self.navigator.config.map_period
+        if map_rebuilt:
+            self.navigator.set_map(self.grid)
+            self._last_map = scan.stamp
+        tracks = {t["id"]: t for t in self.detector.tracks()}
+        return Perceived(pose, objects, dynamic, tracks, map_rebuilt)
