@@ -56,6 +56,7 @@ from dynslam.robot.frames import (
     decode_frame,
     encode_frame,
 )
+from dynslam.robot.polling import Poller
 
 __all__ = ["CommandLink", "LinkError", "LinkStats", "Pending"]
 
@@ -172,8 +173,7 @@ class CommandLink:
         self.stats = LinkStats()
         self.robot_status: Status | None = None
         self.budget_exhausted = False
-        self._thread: threading.Thread | None = None
-        self._stop_event = threading.Event()
+        self._poller = Poller(self.poll, "lora-link")
         self._closed = False
 
     # -- airtime -----------------------------------------------------------------------------------
@@ -451,7 +451,7 @@ class CommandLink:
 
     def wait(self, pending: Pending, timeout: float | None = None) -> bool:
         """Wait for ``pending`` in real time: on its event if the thread runs, else by polling."""
-        if self._thread is not None:
+        if self._poller.running:
             return pending.wait(timeout)
         end = None if timeout is None else time.monotonic() + timeout
         while not pending.done:
@@ -463,25 +463,12 @@ class CommandLink:
 
     def start(self, interval_s: float = 0.005) -> None:
         """Poll in a background thread."""
-        if self._thread is not None:
-            return
-        self._stop_event.clear()
-
-        def run() -> None:
-            while not self._stop_event.is_set():
-                self.poll()
-                self._stop_event.wait(interval_s)
-
-        self._thread = threading.Thread(target=run, name="lora-link", daemon=True)
-        self._thread.start()
+        self._poller.start(interval_s)
 
     def close(self) -> None:
         """Stop the thread and heartbeats (the robot's watchdog stops it if it moves); fail
         what is pending. The port stays open: it is the caller's."""
-        self._stop_event.set()
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
+        self._poller.stop()
         with self._lock:
             self._closed = True
             self.robot_active = False

@@ -50,6 +50,7 @@ from dynslam.robot.frames import (
     decode_frame,
     encode_frame,
 )
+from dynslam.robot.polling import Poller
 
 __all__ = ["RobotEndpoint", "RobotStats", "Twist"]
 
@@ -151,8 +152,7 @@ class RobotEndpoint:
         self.path_complete = False
         self._out_world = (0.0, 0.0)
         self._out_time: float | None = None
-        self._thread: threading.Thread | None = None
-        self._stop_event = threading.Event()
+        self._poller = Poller(self.poll, "lora-robot")
 
     # -- the state the simulation or the robot's firmware gives ---------------------------------
 
@@ -400,21 +400,8 @@ class RobotEndpoint:
 
     def start(self, interval_s: float = 0.01) -> None:
         """Poll in a background thread (real-time use)."""
-        if self._thread is not None:
-            return
-        self._stop_event.clear()
-
-        def run() -> None:
-            while not self._stop_event.is_set():
-                self.poll()
-                self._stop_event.wait(interval_s)
-
-        self._thread = threading.Thread(target=run, name="lora-robot", daemon=True)
-        self._thread.start()
+        self._poller.start(interval_s)
 
     def close(self) -> None:
         """Stop the thread (if any). The port stays open: it is the caller's."""
-        self._stop_event.set()
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
+        self._poller.stop()
