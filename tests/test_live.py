@@ -69,11 +69,12 @@ def check_sane(r, loss: float) -> None:
         assert s.failed == 0 and s.retries == 0
 
 
+@pytest.mark.e2e
 def test_end_to_end_reaches_the_goal_around_walking_people(key_file: Path) -> None:
     r = run_e2e(WORLD, GOAL, key_file, seed=0, channel="t-e2e", watchdog_s=2.0, max_time=90.0, **QUIET)
     s = r.live
     assert s.reason == "goal" and s.goal_reached, s.format()
-    assert r.reached, f"robot ended {r.goal_error:.2f} m from the goal"
+    assert r.reached, f"robot ended {r.goal_error} m from the goal"
     assert r.robot["collisions"] == 0 and r.robot["min_gap_m"] > 0.1
     assert r.robot["lidar_connections"] == 1 and s.reconnects == 0
     assert r.robot["watchdog_stops"] == 0
@@ -82,6 +83,7 @@ def test_end_to_end_reaches_the_goal_around_walking_people(key_file: Path) -> No
     assert s.commands < s.cycles / 5
 
 
+@pytest.mark.e2e
 def test_end_to_end_with_20_percent_radio_loss(key_file: Path) -> None:
     r = run_e2e(WORLD, GOAL, key_file, seed=1, loss=0.2, radio_seed=7, channel="t-loss", watchdog_s=2.0,
                 max_time=90.0, **QUIET)
@@ -128,6 +130,7 @@ def test_ctrl_c_mid_run_stops_the_robot_first(key_file: Path) -> None:
     assert np.all(r.truth[-5:, 4:7] == 0.0)
 
 
+@pytest.mark.e2e
 def test_tcp_drops_mid_frame_and_mid_stream_are_survived(key_file: Path) -> None:
     notes: dict = {}
 
