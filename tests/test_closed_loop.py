@@ -152,6 +152,14 @@ def test_bad_closed_loop_configs_are_errors() -> None:
         run(ClosedLoopConfig(max_time=float("nan")))
     with pytest.raises(DynslamError, match="mode"):
         run(ClosedLoopConfig(mode="dance"))  # type: ignore[arg-type]
+    with pytest.raises(DynslamError, match="outside the world"):
+        run(ClosedLoopConfig(mode="goal", goal=(1e9, 0.0)))
+
+
+def test_a_goal_far_off_the_map_is_an_error_not_a_huge_map() -> None:
+    nav = Navigator(NavigationConfig(), mode="goal", goal=(1e9, 0.0))
+    with pytest.raises(DynslamError, match="too far from the mapped area"):
+        nav.set_map(_Grid())
 
 
 def test_demo_writes_a_recording_with_the_expected_entities_and_a_picture(tmp_path: Path, capsys) -> None:

@@ -254,6 +254,13 @@ def run(
     goal = None if config.goal is None else (float(config.goal[0]), float(config.goal[1]))
     if goal is not None and not all(math.isfinite(v) for v in goal):
         raise DynslamError(f"goal must be finite, got {config.goal}")
+    if goal is not None:
+        x0, y0, x1, y1 = sim.static_bounds() or (0.0, 0.0, 0.0, 0.0)
+        if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
+            raise DynslamError(
+                f"goal {goal} lies outside the world of scenario {config.scenario} "
+                f"(x {x0:g}..{x1:g}, y {y0:g}..{y1:g})"
+            )
 
     navigator = Navigator(nav_cfg, mode=config.mode, goal=goal)
     perception = Perception(

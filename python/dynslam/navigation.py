@@ -30,8 +30,13 @@ import numpy as np
 
 from dynslam import _core
 from dynslam.detection import DynamicObject
+from dynslam.errors import DynslamError
 
 __all__ = ["NavStep", "NavigationConfig", "Navigator", "compose"]
+
+#: Most cells the navigation map may have (4 x 10^7: 316 m square at 5 cm), so that a goal
+#: typed far off the map is an error and not a request for terabytes.
+MAX_MAP_CELLS = 40_000_000
 
 
 def compose(a: np.ndarray | Sequence[float], b: np.ndarray | Sequence[float]) -> np.ndarray:
@@ -191,6 +196,11 @@ class Navigator:
         y0 = math.floor((min(ys) - pad - oy) / res)
         x1 = math.ceil((max(xs) + pad - ox) / res)
         y1 = math.ceil((max(ys) + pad - oy) / res)
+        if (x1 - x0) * (y1 - y0) > MAX_MAP_CELLS:
+            raise DynslamError(
+                f"navigation map: the goal {self.target_goal} and extra points lie too far from the "
+                f"mapped area ({(x1 - x0)} x {(y1 - y0)} cells of {res} m; at most {MAX_MAP_CELLS})"
+            )
         left, bottom = -x0, -y0
         padded = np.pad(cells, ((bottom, y1 - h), (left, x1 - w)), constant_values=-1)
         origin = [ox - left * res, oy - bottom * res]
