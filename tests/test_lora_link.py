@@ -470,3 +470,14 @@ def test_threads_in_real_time() -> None:
     time.sleep(1.2)
     robot.poll()
     assert robot.mode == Mode.WATCHDOG_STOP
+
+
+def test_latency_samples_are_bounded_keeping_the_latest():
+    from dynslam.robot.link import LATENCY_SAMPLES, LinkStats
+
+    stats = LinkStats()
+    for k in range(LATENCY_SAMPLES + 50):
+        stats.latencies_s.append(float(k))
+    assert len(stats.latencies_s) == LATENCY_SAMPLES
+    assert stats.latencies_s[-1] == LATENCY_SAMPLES + 49
+    assert stats.latencies_s[0] == 50

@@ -58,7 +58,10 @@ from dynslam.robot.frames import (
 )
 from dynslam.robot.polling import Poller
 
-__all__ = ["CommandLink", "LinkError", "LinkStats", "Pending"]
+__all__ = ["CommandLink", "LinkError", "LinkStats", "Pending", "LATENCY_SAMPLES"]
+
+#: Latencies :class:`LinkStats` keeps (the latest): a day of commands at 5 Hz would be 432 000.
+LATENCY_SAMPLES = 10_000
 
 #: Frame sizes on the wire of the replies, for the time-outs.
 _ACK_BYTES = len(encode_frame(Ack(1), 1, b"k" * 16))  # 23
@@ -89,7 +92,9 @@ class LinkStats:
     stale_replies: int = 0  #: authentic replies to nothing in flight (late acks)
     statuses: int = 0
     watchdog_stops_seen: int = 0  #: status replies saying the robot's watchdog stopped it
-    latencies_s: list[float] = field(default_factory=list)  #: first send to ack, per command
+    #: First send to ack, per command: the latest LATENCY_SAMPLES of them, so that a link up
+    #: for days does not grow without bound.
+    latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
     airtime_s: float = 0.0  #: this end's airtime
     budget_refusals: int = 0
 
