@@ -242,3 +242,29 @@ def test_astar_grid_and_bench_grids() -> None:
 def test_bad_inputs_raise_naming_the_field(call, field: str) -> None:  # noqa: ANN001
     with pytest.raises(dynslam.DynslamError, match=field.replace("[", r"\[").replace("]", r"\]")):
         call()
+
+
+def test_flow_map_predicts_along_the_way_others_took_and_names_bad_rows():
+    flow = _core.FlowMap(0.2, 1.0)
+    # Ten walkers' worth of going along y = 0 to x = 3, then a quarter turn up to x = 4, y = 1.
+    xs = np.arange(0.0, 3.0, 0.1)
+    a = np.arange(-np.pi / 2, 0.0, 0.1)
+    pts = np.vstack([np.c_[xs, np.zeros_like(xs)], np.c_[3.0 + np.cos(a), 1.0 + np.sin(a)], np.c_[np.full(20, 4.0), 1.0 + np.arange(20) * 0.1]])
+    vel = np.vstack([np.c_[np.ones_like(xs), np.zeros_like(xs)], np.c_[-np.sin(a), np.cos(a)], np.c_[np.zeros(20), np.ones(20)]])
+    for _ in range(10):
+        flow.record(pts, vel, 0.1)
+    assert len(flow) > 20
+    path = flow.predict(1.0, 0.0, 1.0, 0.0, steps=40, step=0.1)
+    assert path.shape == (40, 2)
+    assert path[-1, 1] > 0.8 and path[-1, 0] < 4.6, path[-1]
+    # Where nothing was seen a mover goes straight on.
+    straight = flow.predict(1.0, -5.0, 1.0, 0.0, steps=10, step=0.1)
+    np.testing.assert_allclose(straight[-1], [2.0, -5.0], atol=1e-9)
+    bad = pts[:3].copy()
+    bad[2, 0] = np.nan
+    with pytest.raises(dynslam.DynslamError, match=r"flow\[2\]\.x"):
+        flow.record(bad, vel[:3], 0.1)
+    with pytest.raises(dynslam.DynslamError, match="positions"):
+        flow.record(pts[:3], vel[:2], 0.1)
+    with pytest.raises(dynslam.DynslamError, match="flow.resolution"):
+        _core.FlowMap(0.0)

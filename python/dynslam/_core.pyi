@@ -296,6 +296,18 @@ def bench_grid(kind: str, size: int, seed: int) -> npt.NDArray[np.uint8]:
 
 # --- velocity check against predicted movers (dynslam_core::avoid) ------------------------------
 
+class FlowMap:
+    """Where and which way people and vehicles have been seen moving, per cell and heading."""
+
+    def __init__(self, resolution: float = 0.2, min_seconds: float = 1.0) -> None: ...
+    def record(self, positions: npt.NDArray[np.float64], velocities: npt.NDArray[np.float64], seconds: float) -> None:
+        """Adds ``seconds`` of motion for each row of positions (N, 2) at velocities (N, 2)."""
+    def predict(
+        self, x: float, y: float, vx: float, vy: float, steps: int = 30, step: float = 0.1, max_turn: float = 3.0
+    ) -> npt.NDArray[np.float64]:
+        """Predicted positions (steps, 2) of a mover, steered along the headings seen."""
+    def __len__(self) -> int: ...
+
 def choose_velocity(
     position: tuple[float, float],
     current: tuple[float, float],
@@ -304,14 +316,19 @@ def choose_velocity(
     lethal: npt.NDArray[np.uint8] | None = None,
     origin: tuple[float, float] = (0.0, 0.0),
     resolution: float = 0.05,
+    flow: FlowMap | None = None,
     robot_radius: float = 0.3,
     margin: float = 0.25,
     horizon: float = 3.0,
     static_horizon: float = 0.6,
+    evade_static_horizon: float = 1.5,
     step: float = 0.1,
     max_speed: float = 0.6,
     max_accel: float = 0.8,
     directions: int = 16,
+    flow_weight: float = 1.0,
+    flow_max_turn: float = 3.0,
+    braking: bool = True,
 ) -> tuple[float, float, float, bool]:
     """A safe velocity near ``wanted`` against movers (M, 6: x, y, vx, vy, radius, half_length) and lethal
     cells; returns (vx, vy, clearance, evasive)."""

@@ -103,6 +103,17 @@ class NavigationConfig:
     #: Gap (m) the velocity check keeps from movers over its horizon (s).
     avoid_margin: float = 0.25
     avoid_horizon: float = 3.0
+    #: Seconds of a step aside checked against walls: long enough not to back into a corner.
+    avoid_evade_static_horizon: float = 1.5
+    #: Whether the velocity check also judges each step aside held briefly and then braked.
+    avoid_braking: bool = True
+    #: The flow map: where and which way tracked objects have been seen moving, in cells of
+    #: ``flow_resolution`` m, each steering predictions once it has seen ``flow_min_seconds``
+    #: of motion. The velocity check foresees each mover along the ways others took as well
+    #: as straight on, with weight ``avoid_flow_weight`` (0 switches it off).
+    flow_resolution: float = 0.2
+    flow_min_seconds: float = 1.0
+    avoid_flow_weight: float = 1.0
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1
     #: Extra berth (m per m/s of a mover's speed) its footprint gets in the navigation map: a
@@ -137,6 +148,8 @@ class _Obstacle:
     vy: float
     #: Half length (m) of the footprint's axis along the velocity (a capsule; 0: a disc).
     half_length: float = 0.0
+    #: Whether the velocity is a confirmed track's (not assumed for an object just seen).
+    tracked: bool = False
 
 
 class Navigator:
@@ -174,6 +187,9 @@ class Navigator:
         self._extent: dict[int, tuple[float, float]] = {}
         # Frontier goals the planner found no path to, left out until the stamp given.
         self._excluded: list[tuple[float, float, float]] = []
+        #: Where and which way tracked objects have been seen moving (see ``flow_resolution``).
+        self.flow = _core.FlowMap(self.config.flow_resolution, self.config.flow_min_seconds)
+        self._last_stamp: float | None = None
 
     # --- the map ---------------------------------------------------------------------------
 
@@ -238,6 +254,7 @@ class Navigator:
         if self._map is None or self.finished:
             return NavStep((0.0, 0.0), self._path, None, False, False)
         obstacles = self._obstacles(objects, tracks, here)
+        self._record_flow(obstacles, now)
         # Plans keep a berth from fast movers' predicted lanes that grows with their speed.
         self._map.set_dynamic_objects(
             [
@@ -333,7 +350,8 @@ class Navigator:
                 vx, vy = (cfg.unknown_speed * dx / d, cfg.unknown_speed * dy / d) if d > 1e-6 else (0.0, 0.0)
             if o.track is not None:
                 seen.add(o.track)
-            out.append(_Obstacle(cx, cy, radius, vx, vy, half_length))
+            confirmed = track is not None and bool(track.get("confirmed"))
+            out.append(_Obstacle(cx, cy, radius, vx, vy, half_length, tracked=confirmed))
         for tid, t in tracks.items():
             if tid in seen or not t.get("confirmed"):
                 continue
@@ -341,10 +359,22 @@ class Navigator:
             along, across = self._extent.get(tid, (0.0, 0.0))
             radius = min(max(across, cfg.min_object_radius + 0.1), cfg.max_object_radius)
             half_length = min(max(along - radius, 0.0), cfg.max_object_radius)
-            out.append(_Obstacle(t["position"][0], t["position"][1], radius, vx, vy, half_length))
+            out.append(_Obstacle(t["position"][0], t["position"][1], radius, vx, vy, half_length, tracked=True))
         live = set(tracks)
         self._extent = {k: v for k, v in self._extent.items() if k in live}
         return out
+
+    def _record_flow(self, obstacles: list[_Obstacle], now: float) -> None:
+        """Adds the time since the last cycle to the flow map under every tracked object that
+        moves, at its heading."""
+        dt = 0.0 if self._last_stamp is None else min(max(now - self._last_stamp, 0.0), 1.0)
+        self._last_stamp = now
+        moving = [o for o in obstacles if o.tracked and math.hypot(o.vx, o.vy) > 0.3]
+        if dt <= 0 or not moving:
+            return
+        positions = np.array([[o.x, o.y] for o in moving], dtype=np.float64)
+        velocities = np.array([[o.vx, o.vy] for o in moving], dtype=np.float64)
+        self.flow.record(positions, velocities, dt)
 
     def _choose_goal(self, here: tuple[float, float], now: float) -> str | None:
         cfg = self.config
@@ -497,10 +527,14 @@ class Navigator:
             self._static_lethal,
             self._map.origin,
             self._map.resolution,
+            flow=self.flow if cfg.avoid_flow_weight > 0 else None,
             robot_radius=cfg.robot_radius,
             margin=cfg.avoid_margin,
             horizon=cfg.avoid_horizon,
             max_speed=cfg.evade_speed,
             max_accel=cfg.max_accel,
+            evade_static_horizon=cfg.avoid_evade_static_horizon,
+            braking=cfg.avoid_braking,
+            flow_weight=cfg.avoid_flow_weight,
         )
         return NavStep((vx, vy), self._path, replan, stopped, evasive)

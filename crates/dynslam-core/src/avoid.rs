@@ -4,18 +4,29 @@
 //! The planner's rules (stop when an object comes within 0.5 m of the path ahead, then plan
 //! anew) keep the path clear, but people walk where they like: a robot that stands still while
 //! someone walks into it has still collided. [`choose_velocity`] takes the velocity the path
-//! follower wants and a set of candidates around it (every direction at full and half speed,
-//! and standing still), rolls each out over [`AvoidConfig::horizon`] with the robot's
-//! acceleration limit against every mover's constant-velocity prediction and the static lethal
-//! cells, and keeps the wanted velocity if it stays clear, else the candidate with the least
-//! cost: intrusion into the margin, weighted to trust near predictions more than far ones,
-//! against deviation from the wanted velocity. Hard thresholds ("the nearest safe candidate,
-//! else the one with most clearance") did worse in simulation: with no safe candidate they
-//! picked moves that kept clearance for 3 s at the price of running out of room.
+//! follower wants and a set of candidates around it (every direction at full and two lesser
+//! speeds, and standing still), rolls each out over [`AvoidConfig::horizon`] with the robot's
+//! acceleration limit against every mover's predictions and the static lethal cells, and keeps
+//! the wanted velocity if it stays clear, else the candidate with the least cost: intrusion
+//! into the margin, weighted to trust near predictions more than far ones, against deviation
+//! from the wanted velocity.
+//!
+//! - A mover is predicted straight on at its velocity and, given a [`FlowMap`], along the ways
+//!   others were seen to take from where it is; a candidate is charged the worse of the two.
+//!   Straight on, a cart at the end of its aisle drives into the wall; it turns round.
+//! - A step aside is judged held for the whole horizon and also held for a while and then
+//!   braked, by the better of these: the robot decides anew every cycle, and a step of a metre
+//!   that clears one walker should not be refused because three metres would meet another.
+//!
+//! Hard thresholds ("the nearest safe candidate, else the one with most clearance") did worse
+//! in simulation: with no safe candidate they picked moves that kept clearance for 3 s at the
+//! price of running out of room. Turning hypotheses (left and right on a metre's circle) made
+//! the robot give way to turns nobody made, and collide more.
 
 use nalgebra::{Point2, Vector2};
 
 use crate::error::{finite, CoreError, Result};
+use crate::nav::FlowMap;
 
 /// A moving object as the tracker predicts it: constant velocity from its current position.
 /// Its footprint is a capsule: the points within `radius` of the segment of `half_length` on
@@ -37,16 +48,91 @@ pub struct MovingObstacle {
 const HEADING_SPEED: f64 = 0.2;
 
 impl MovingObstacle {
-    /// Distance from `p` to the footprint's axis at time `t` (centre moved by the velocity).
-    fn axis_distance(&self, p: Point2<f64>, t: f64) -> f64 {
-        let centre = self.position + self.velocity * t;
+    /// Where the footprint is `t` seconds ahead, straight on at its velocity.
+    fn predicted(&self, t: f64) -> Placement {
         let speed = self.velocity.norm();
-        if self.half_length <= 0.0 || speed < HEADING_SPEED {
-            return (p - centre).norm() - self.half_length.max(0.0);
+        let axis = (speed >= HEADING_SPEED).then(|| self.velocity / speed);
+        Placement {
+            centre: self.position + self.velocity * t,
+            axis,
         }
-        let axis = self.velocity / speed;
-        let along = (p - centre).dot(&axis).clamp(-self.half_length, self.half_length);
-        (p - (centre + axis * along)).norm()
+    }
+}
+
+/// A mover's footprint at one moment of a prediction.
+#[derive(Debug, Clone, Copy)]
+struct Placement {
+    centre: Point2<f64>,
+    /// Unit heading, or None when the mover stands (its heading unknown).
+    axis: Option<Vector2<f64>>,
+}
+
+impl Placement {
+    /// Distance from `p` to the footprint's axis: the segment of `half_length` either side of
+    /// the centre along the heading, or the centre itself (less `half_length`) when standing.
+    fn axis_distance(&self, p: Point2<f64>, half_length: f64) -> f64 {
+        match self.axis {
+            Some(axis) if half_length > 0.0 => {
+                let along = (p - self.centre)
+                    .dot(&axis)
+                    .clamp(-half_length, half_length);
+                (p - (self.centre + axis * along)).norm()
+            }
+            _ => (p - self.centre).norm() - half_length.max(0.0),
+        }
+    }
+}
+
+/// Every mover's placements at every step of the horizon, under each hypothesis of its
+/// motion: straight on, and along the ways others were seen to take (when a [`FlowMap`] is
+/// given).
+struct Forecast {
+    /// Steps of the horizon (placements per hypothesis: one more).
+    steps: usize,
+    /// Per mover: per hypothesis (straight first), its weight and its placements per step.
+    placements: Vec<Vec<(f64, Vec<Placement>)>>,
+}
+
+impl Forecast {
+    fn new(
+        movers: &[MovingObstacle],
+        steps: usize,
+        flow: Option<&FlowMap>,
+        config: &AvoidConfig,
+    ) -> Self {
+        let placements = movers
+            .iter()
+            .map(|m| {
+                let straight = (0..=steps)
+                    .map(|k| m.predicted(k as f64 * config.step))
+                    .collect();
+                let mut hypotheses = vec![(1.0, straight)];
+                if m.velocity.norm() < HEADING_SPEED {
+                    return hypotheses;
+                }
+                if let Some(flow) = flow.filter(|f| !f.is_empty() && config.flow_weight > 0.0) {
+                    let speed = m.velocity.norm();
+                    let mut path = vec![Placement {
+                        centre: m.position,
+                        axis: Some(m.velocity / speed),
+                    }];
+                    path.extend(
+                        flow.predict(
+                            m.position,
+                            m.velocity,
+                            steps,
+                            config.step,
+                            config.flow_max_turn,
+                        )
+                        .into_iter()
+                        .map(|(centre, axis)| Placement { centre, axis }),
+                    );
+                    hypotheses.push((config.flow_weight, path));
+                }
+                hypotheses
+            })
+            .collect();
+        Self { steps, placements }
     }
 }
 
@@ -116,6 +202,10 @@ pub struct AvoidConfig {
     /// follower turns with the path, so a straight roll-out of 3 s would run into walls the
     /// path goes around, and a robot approaching a narrow gap would refuse every velocity.
     pub static_horizon: f64,
+    /// Seconds of an evasive candidate's roll-out (one other than the wanted velocity) checked
+    /// against the lethal cells. Default 1.5: a robot stepping out of a walker's way must not
+    /// back itself into a corner where the walker still reaches it.
+    pub evade_static_horizon: f64,
     /// Seconds between the points of a roll-out. Default 0.1.
     pub step: f64,
     /// Fastest speed of the robot (m/s). Default 0.6.
@@ -124,11 +214,33 @@ pub struct AvoidConfig {
     pub max_accel: f64,
     /// Directions tried around the circle. Default 16.
     pub directions: usize,
+    /// Weight of the prediction along the ways others took (a [`FlowMap`]) against straight
+    /// on. Default 1.0: where people and vehicles keep to ways, that is where they go.
+    pub flow_weight: f64,
+    /// Fastest turn (rad/s) of a prediction along the ways others took. Default 3.0: a walker
+    /// turning round on half a metre at 1.5 m/s.
+    pub flow_max_turn: f64,
+    /// Whether steps aside are also judged held for a while and then braked (see
+    /// [`choose_velocity`]). Default true.
+    pub braking: bool,
 }
 
 impl Default for AvoidConfig {
     fn default() -> Self {
-        Self { robot_radius: 0.3, margin: 0.25, horizon: 3.0, static_horizon: 0.6, step: 0.1, max_speed: 0.6, max_accel: 0.8, directions: 16 }
+        Self {
+            robot_radius: 0.3,
+            margin: 0.25,
+            horizon: 3.0,
+            static_horizon: 0.6,
+            evade_static_horizon: 1.5,
+            step: 0.1,
+            max_speed: 0.6,
+            max_accel: 0.8,
+            directions: 16,
+            flow_weight: 1.0,
+            flow_max_turn: 3.0,
+            braking: true,
+        }
     }
 }
 
@@ -140,19 +252,41 @@ impl AvoidConfig {
             if v > 0.0 && v <= hi {
                 Ok(())
             } else {
-                Err(CoreError::OutOfRange { field: field.into(), value: v, expected: format!("> 0 and <= {hi}") })
+                Err(CoreError::OutOfRange {
+                    field: field.into(),
+                    value: v,
+                    expected: format!("> 0 and <= {hi}"),
+                })
             }
         };
         positive("robot_radius", self.robot_radius, 100.0)?;
         finite("margin", self.margin)?;
         if !(0.0..=100.0).contains(&self.margin) {
-            return Err(CoreError::OutOfRange { field: "margin".into(), value: self.margin, expected: "0..=100".into() });
+            return Err(CoreError::OutOfRange {
+                field: "margin".into(),
+                value: self.margin,
+                expected: "0..=100".into(),
+            });
         }
         positive("horizon", self.horizon, 60.0)?;
         positive("step", self.step, self.horizon)?;
         positive("static_horizon", self.static_horizon, 60.0)?;
+        positive("evade_static_horizon", self.evade_static_horizon, 60.0)?;
         positive("max_speed", self.max_speed, 100.0)?;
         positive("max_accel", self.max_accel, 1000.0)?;
+        for (field, v) in [
+            ("flow_weight", self.flow_weight),
+            ("flow_max_turn", self.flow_max_turn),
+        ] {
+            finite(field, v)?;
+            if !(0.0..=100.0).contains(&v) {
+                return Err(CoreError::OutOfRange {
+                    field: field.into(),
+                    value: v,
+                    expected: "0..=100".into(),
+                });
+            }
+        }
         if !(1..=360).contains(&self.directions) {
             return Err(CoreError::OutOfRange {
                 field: "directions".into(),
@@ -187,6 +321,7 @@ pub fn choose_velocity(
     wanted: Vector2<f64>,
     movers: &[MovingObstacle],
     lethal: Option<&LethalCells<'_>>,
+    flow: Option<&FlowMap>,
     config: &AvoidConfig,
 ) -> Result<Choice> {
     config.validate()?;
@@ -225,10 +360,67 @@ pub fn choose_velocity(
         l.check()?;
     }
     let wanted = clamp_norm(wanted, config.max_speed);
-    let rollout = |target: Vector2<f64>| rollout(position, current, target, movers, lethal, config);
-    let first = rollout(wanted);
+    let steps = (config.horizon / config.step).ceil().max(1.0) as usize;
+    let forecast = Forecast::new(movers, steps, flow, config);
+    let first = rollout(
+        position,
+        current,
+        wanted,
+        None,
+        movers,
+        &forecast,
+        lethal,
+        config.static_horizon,
+        config,
+    );
+    // A step aside is judged by its best variant: held, or held for a while and then braked
+    // to a stop. A robot that would dodge one walker by 3 m at 1 m/s and meet another on the
+    // way is better judged by the metre it needs and then standing still; it decides anew
+    // every cycle anyway.
+    let evade = |target: Vector2<f64>| {
+        let held = rollout(
+            position,
+            current,
+            target,
+            None,
+            movers,
+            &forecast,
+            lethal,
+            config.evade_static_horizon,
+            config,
+        );
+        if !config.braking {
+            return held;
+        }
+        BRAKE_AFTER
+            .iter()
+            .map(|&hold| {
+                rollout(
+                    position,
+                    current,
+                    target,
+                    Some(hold),
+                    movers,
+                    &forecast,
+                    lethal,
+                    config.horizon,
+                    config,
+                )
+            })
+            .fold(held, |best, r| {
+                if !r.hits_static && (best.hits_static || r.intrusion < best.intrusion) {
+                    r
+                } else {
+                    best
+                }
+            })
+    };
     if !first.hits_static && first.intrusion == 0.0 {
-        return Ok(Choice { velocity: wanted, clearance: first.clearance, evasive: false });
+        return Ok(Choice {
+            velocity: wanted,
+            clearance: first.clearance,
+            evasive: false,
+        });
     }
     let mut best: Option<(f64, Vector2<f64>, f64)> = None;
     let mut consider = |v: Vector2<f64>, r: Rollout| {
@@ -242,25 +434,35 @@ pub fn choose_velocity(
         }
     };
     consider(wanted, first);
-    consider(Vector2::zeros(), rollout(Vector2::zeros()));
+    consider(Vector2::zeros(), evade(Vector2::zeros()));
     for k in 0..config.directions {
         let a = std::f64::consts::TAU * k as f64 / config.directions as f64;
         let dir = Vector2::new(a.cos(), a.sin());
         for fraction in [1.0, 2.0 / 3.0, 1.0 / 3.0] {
             let v = dir * config.max_speed * fraction;
-            consider(v, rollout(v));
+            consider(v, evade(v));
         }
     }
     Ok(match best {
-        Some((_, v, c)) => Choice { velocity: v, clearance: c, evasive: v != wanted },
+        Some((_, v, c)) => Choice {
+            velocity: v,
+            clearance: c,
+            evasive: v != wanted,
+        },
         // Every candidate runs into a wall: stand still and let the planner find a way.
-        None => Choice { velocity: Vector2::zeros(), clearance: first.clearance, evasive: true },
+        None => Choice {
+            velocity: Vector2::zeros(),
+            clearance: first.clearance,
+            evasive: true,
+        },
     })
 }
 
 /// Weight of the intrusion (m² s) against the squared deviation from the wanted velocity (in
 /// units of the top speed): 1 cm of intrusion for 1 s outweighs turning 30 % of the top speed.
 const INTRUSION_WEIGHT: f64 = 1000.0;
+/// Seconds a step aside is held before braking, in its braked variants.
+const BRAKE_AFTER: [f64; 3] = [0.5, 1.0, 2.0];
 /// Metres a mover's predicted footprint grows per second ahead: a walker who slows, speeds up
 /// or turns by 10 % of 1.5 m/s is 0.15 m off after a second.
 const GROWTH_PER_S: f64 = 0.15;
@@ -289,41 +491,65 @@ struct Rollout {
     hits_static: bool,
 }
 
-/// Rolls the robot out from `current` towards `target` within the acceleration limit, against
+/// Rolls the robot out from `current` towards `target` (held for `hold` seconds then braked to
+/// a stop, or held throughout) within the acceleration limit, against
 /// the movers' constant-velocity predictions and the lethal cells.
+#[allow(clippy::too_many_arguments)] // one roll-out's inputs; a struct would only rename them
 fn rollout(
     start: Point2<f64>,
     current: Vector2<f64>,
     target: Vector2<f64>,
+    hold: Option<f64>,
     movers: &[MovingObstacle],
+    forecast: &Forecast,
     lethal: Option<&LethalCells<'_>>,
+    static_horizon: f64,
     config: &AvoidConfig,
 ) -> Rollout {
-    let steps = (config.horizon / config.step).ceil().max(1.0) as usize;
     let dv_max = config.max_accel * config.step;
     let (mut p, mut v) = (start, current);
-    let mut out = Rollout { clearance: f64::INFINITY, intrusion: 0.0, hits_static: false };
-    let account = |p: Point2<f64>, t: f64, out: &mut Rollout| {
-        for m in movers {
-            // The footprint grows with the time ahead: people change pace and course.
-            let grown = m.radius + GROWTH_PER_S * t;
-            let gap = m.axis_distance(p, t) - grown - config.robot_radius;
-            out.clearance = out.clearance.min(gap);
-            if gap < config.margin {
-                let depth = config.margin - gap;
-                let overlap = if gap < 0.0 { 10.0 } else { 1.0 };
-                out.intrusion += overlap * depth * depth * config.step * (-t / TRUST_TIME).exp();
-            }
-        }
+    let mut out = Rollout {
+        clearance: f64::INFINITY,
+        intrusion: 0.0,
+        hits_static: false,
     };
-    account(p, 0.0, &mut out);
-    for k in 1..=steps {
+    let account = |p: Point2<f64>, k: usize, out: &mut Rollout| {
         let t = k as f64 * config.step;
-        v += clamp_norm(target - v, dv_max);
+        // The footprint grows with the time ahead: people change pace and course.
+        let growth = GROWTH_PER_S * t;
+        let mut penalty = 0.0_f64;
+        for (m, hypotheses) in movers.iter().zip(&forecast.placements) {
+            let grown = m.radius + growth;
+            let mut worst = 0.0_f64;
+            for (h, (weight, placements)) in hypotheses.iter().enumerate() {
+                let gap =
+                    placements[k].axis_distance(p, m.half_length) - grown - config.robot_radius;
+                if h == 0 {
+                    out.clearance = out.clearance.min(gap);
+                }
+                if gap < config.margin {
+                    let depth = config.margin - gap;
+                    let overlap = if gap < 0.0 { 10.0 } else { 1.0 };
+                    worst = worst.max(weight * overlap * depth * depth);
+                }
+            }
+            penalty += worst;
+        }
+        out.intrusion += penalty * config.step * (-t / TRUST_TIME).exp();
+    };
+    account(p, 0, &mut out);
+    for k in 1..=forecast.steps {
+        let t = k as f64 * config.step;
+        let aim = if hold.is_some_and(|h| t > h + 1e-9) {
+            Vector2::zeros()
+        } else {
+            target
+        };
+        v += clamp_norm(aim - v, dv_max);
         p += v * config.step;
-        account(p, t, &mut out);
+        account(p, k, &mut out);
         // Moving away from a wall the robot already touches is allowed; entering one is not.
-        if t <= config.static_horizon + 1e-9 && lethal.is_some_and(|l| l.lethal(p) && !l.lethal(start)) {
+        if t <= static_horizon + 1e-9 && lethal.is_some_and(|l| l.lethal(p) && !l.lethal(start)) {
             out.hits_static = true;
             return out;
         }
@@ -336,14 +562,28 @@ mod tests {
     use super::*;
 
     fn walker(x: f64, y: f64, vx: f64, vy: f64) -> MovingObstacle {
-        MovingObstacle { position: Point2::new(x, y), velocity: Vector2::new(vx, vy), radius: 0.25, half_length: 0.0 }
+        MovingObstacle {
+            position: Point2::new(x, y),
+            velocity: Vector2::new(vx, vy),
+            radius: 0.25,
+            half_length: 0.0,
+        }
     }
 
     #[test]
     fn keeps_the_wanted_velocity_when_nothing_is_near() {
         let c = AvoidConfig::default();
         let wanted = Vector2::new(0.5, 0.0);
-        let choice = choose_velocity(Point2::origin(), wanted, wanted, &[walker(0.0, 6.0, 1.0, 0.0)], None, &c).expect("ok");
+        let choice = choose_velocity(
+            Point2::origin(),
+            wanted,
+            wanted,
+            &[walker(0.0, 6.0, 1.0, 0.0)],
+            None,
+            None,
+            &c,
+        )
+        .expect("ok");
         assert_eq!(choice.velocity, wanted);
         assert!(!choice.evasive);
     }
@@ -353,7 +593,16 @@ mod tests {
         let c = AvoidConfig::default();
         // A walker 2.5 m ahead walking straight at the robot at 1.2 m/s.
         let movers = [walker(2.5, 0.0, -1.2, 0.0)];
-        let choice = choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &movers, None, &c).expect("ok");
+        let choice = choose_velocity(
+            Point2::origin(),
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &movers,
+            None,
+            None,
+            &c,
+        )
+        .expect("ok");
         assert!(choice.evasive);
         assert!(choice.clearance > 0.15, "{choice:?}");
         // It steps sideways, not backwards along the walker's line.
@@ -364,41 +613,175 @@ mod tests {
     fn does_not_step_into_a_wall() {
         let c = AvoidConfig::default();
         // A wall of lethal cells along y >= 0.5 (grid of 0.1 m from (-5, -5), 100 x 100).
-        let cells: Vec<u8> = (0..100 * 100).map(|i| u8::from((i / 100) as f64 * 0.1 - 5.0 >= 0.5)).collect();
-        let lethal = LethalCells { cells: &cells, width: 100, height: 100, origin: Point2::new(-5.0, -5.0), resolution: 0.1 };
+        let cells: Vec<u8> = (0..100 * 100)
+            .map(|i| u8::from((i / 100) as f64 * 0.1 - 5.0 >= 0.5))
+            .collect();
+        let lethal = LethalCells {
+            cells: &cells,
+            width: 100,
+            height: 100,
+            origin: Point2::new(-5.0, -5.0),
+            resolution: 0.1,
+        };
         let movers = [walker(2.5, 0.0, -1.2, 0.0)];
-        let choice = choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &movers, Some(&lethal), &c).expect("ok");
+        let choice = choose_velocity(
+            Point2::origin(),
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &movers,
+            Some(&lethal),
+            None,
+            &c,
+        )
+        .expect("ok");
         assert!(choice.velocity.y < 0.0, "{choice:?}");
     }
 
     #[test]
     fn a_cart_is_a_capsule_along_its_way_not_a_wide_disc() {
         // A cart 1.2 m long, 0.7 m wide, driving along x at 2 m/s, 0.9 m beside the robot's lane.
-        let cart = MovingObstacle { position: Point2::new(-3.0, 0.9), velocity: Vector2::new(2.0, 0.0), radius: 0.35, half_length: 0.25 };
+        let cart = MovingObstacle {
+            position: Point2::new(-3.0, 0.9),
+            velocity: Vector2::new(2.0, 0.0),
+            radius: 0.35,
+            half_length: 0.25,
+        };
         // Beside its axis the gap is 0.9 - 0.35; ahead of it, the length counts.
-        assert!((cart.axis_distance(Point2::new(-3.0, 0.0), 0.0) - 0.9).abs() < 1e-12);
-        assert!((cart.axis_distance(Point2::new(-1.0, 0.9), 0.0) - 1.75).abs() < 1e-12);
+        let now = cart.predicted(0.0);
+        assert!((now.axis_distance(Point2::new(-3.0, 0.0), cart.half_length) - 0.9).abs() < 1e-12);
+        assert!((now.axis_distance(Point2::new(-1.0, 0.9), cart.half_length) - 1.75).abs() < 1e-12);
         // Standing still it is a disc of the half length plus its radius.
-        let still = MovingObstacle { velocity: Vector2::zeros(), ..cart };
-        assert!((still.axis_distance(Point2::new(-3.0, 0.0), 0.0) - 0.65).abs() < 1e-12);
+        let still = MovingObstacle {
+            velocity: Vector2::zeros(),
+            ..cart
+        };
+        let now = still.predicted(0.0);
+        assert!(
+            (now.axis_distance(Point2::new(-3.0, 0.0), still.half_length) - 0.65).abs() < 1e-12
+        );
         // The robot in its lane, going along, keeps going: the capsule leaves the lane clear.
-        let c = AvoidConfig { margin: 0.1, ..AvoidConfig::default() };
+        let c = AvoidConfig {
+            margin: 0.1,
+            ..AvoidConfig::default()
+        };
         let wanted = Vector2::new(0.5, 0.0);
-        let choice = choose_velocity(Point2::origin(), wanted, wanted, &[cart], None, &c).expect("ok");
+        let choice =
+            choose_velocity(Point2::origin(), wanted, wanted, &[cart], None, None, &c).expect("ok");
         assert!(choice.velocity.y.abs() < 0.2, "{choice:?}");
+    }
+
+    #[test]
+    fn a_mover_is_foreseen_along_the_way_others_took() {
+        // Others have come along y = 0 heading +x, turned left on a quarter circle of 1 m at
+        // x = 2 and gone on up along x = 3; the robot stands at (3.35, 1.8), far from the
+        // straight line. With the flow map it steps away.
+        let mut flow = FlowMap::new(0.2, 0.5).expect("valid");
+        let mut pts = Vec::new();
+        let mut vel = Vec::new();
+        for k in 0..20 {
+            pts.push(Point2::new(k as f64 * 0.1, 0.0));
+            vel.push(Vector2::new(1.0, 0.0));
+            pts.push(Point2::new(3.0, 1.0 + k as f64 * 0.1));
+            vel.push(Vector2::new(0.0, 1.0));
+        }
+        for k in 0..16 {
+            let a = -std::f64::consts::FRAC_PI_2 + k as f64 * 0.1;
+            pts.push(Point2::new(2.0 + a.cos(), 1.0 + a.sin()));
+            vel.push(Vector2::new(-a.sin(), a.cos()));
+        }
+        for _ in 0..10 {
+            flow.record(&pts, &vel, 0.1).expect("ok");
+        }
+        let movers = [walker(1.0, 0.0, 1.0, 0.0)];
+        let c = AvoidConfig::default();
+        let robot = Point2::new(3.35, 1.8);
+        let blind = choose_velocity(
+            robot,
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &movers,
+            None,
+            None,
+            &c,
+        )
+        .expect("ok");
+        assert!(!blind.evasive, "{blind:?}");
+        let seeing = choose_velocity(
+            robot,
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &movers,
+            None,
+            Some(&flow),
+            &c,
+        )
+        .expect("ok");
+        assert!(seeing.evasive, "{seeing:?}");
     }
 
     #[test]
     fn bad_input_is_an_error_naming_it() {
         let c = AvoidConfig::default();
-        let movers =
-            [MovingObstacle { position: Point2::new(f64::NAN, 0.0), velocity: Vector2::zeros(), radius: 0.2, half_length: 0.0 }];
-        let err = choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &movers, None, &c).unwrap_err();
+        let movers = [MovingObstacle {
+            position: Point2::new(f64::NAN, 0.0),
+            velocity: Vector2::zeros(),
+            radius: 0.2,
+            half_length: 0.0,
+        }];
+        let err = choose_velocity(
+            Point2::origin(),
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &movers,
+            None,
+            None,
+            &c,
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("movers[0].x"), "{err}");
         let bad = AvoidConfig { horizon: 0.0, ..c };
-        assert!(choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &[], None, &bad).is_err());
+        assert!(choose_velocity(
+            Point2::origin(),
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &[],
+            None,
+            None,
+            &bad
+        )
+        .is_err());
+        let bad = AvoidConfig {
+            flow_weight: f64::NAN,
+            ..c
+        };
+        let err = choose_velocity(
+            Point2::origin(),
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &[],
+            None,
+            None,
+            &bad,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("flow_weight"), "{err}");
         let short = [0u8; 3];
-        let lethal = LethalCells { cells: &short, width: 2, height: 2, origin: Point2::origin(), resolution: 0.1 };
-        assert!(choose_velocity(Point2::origin(), Vector2::zeros(), Vector2::zeros(), &[], Some(&lethal), &c).is_err());
+        let lethal = LethalCells {
+            cells: &short,
+            width: 2,
+            height: 2,
+            origin: Point2::origin(),
+            resolution: 0.1,
+        };
+        assert!(choose_velocity(
+            Point2::origin(),
+            Vector2::zeros(),
+            Vector2::zeros(),
+            &[],
+            Some(&lethal),
+            None,
+            &c
+        )
+        .is_err());
     }
 }

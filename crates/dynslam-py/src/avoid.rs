@@ -1,10 +1,13 @@
 //! Bindings of the velocity check against predicted movers.
 
-use dynslam_core::avoid::{choose_velocity as core_choose, AvoidConfig, LethalCells, MovingObstacle};
+use dynslam_core::avoid::{
+    choose_velocity as core_choose, AvoidConfig, LethalCells, MovingObstacle,
+};
 use nalgebra::{Point2, Vector2};
 use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
+use crate::nav::PyFlowMap;
 use crate::{to_py_err, DynslamError};
 
 /// Picks a safe velocity near `wanted` (see dynslam_core::avoid). `movers` is an (M, 6) array of
@@ -12,8 +15,9 @@ use crate::{to_py_err, DynslamError};
 /// must not enter, row 0 at the bottom, its lower-left corner at `origin`. Returns
 /// (vx, vy, clearance, evasive).
 #[pyfunction]
-#[pyo3(signature = (position, current, wanted, movers, lethal = None, origin = (0.0, 0.0), resolution = 0.05,
-    robot_radius = 0.3, margin = 0.25, horizon = 3.0, static_horizon = 0.6, step = 0.1, max_speed = 0.6, max_accel = 0.8, directions = 16))]
+#[pyo3(signature = (position, current, wanted, movers, lethal = None, origin = (0.0, 0.0), resolution = 0.05, flow = None,
+    robot_radius = 0.3, margin = 0.25, horizon = 3.0, static_horizon = 0.6, evade_static_horizon = 1.5, step = 0.1, max_speed = 0.6, max_accel = 0.8, directions = 16,
+    flow_weight = 1.0, flow_max_turn = 3.0, braking = true))]
 #[allow(clippy::too_many_arguments)]
 fn choose_velocity(
     py: Python<'_>,
@@ -24,18 +28,26 @@ fn choose_velocity(
     lethal: Option<PyReadonlyArray2<'_, u8>>,
     origin: (f64, f64),
     resolution: f64,
+    flow: Option<PyRef<'_, PyFlowMap>>,
     robot_radius: f64,
     margin: f64,
     horizon: f64,
     static_horizon: f64,
+    evade_static_horizon: f64,
     step: f64,
     max_speed: f64,
     max_accel: f64,
     directions: usize,
+    flow_weight: f64,
+    flow_max_turn: f64,
+    braking: bool,
 ) -> PyResult<(f64, f64, f64, bool)> {
     let shape = movers.shape();
     if shape[1] != 6 {
-        return Err(DynslamError::new_err(format!("movers: expected shape (M, 6), got ({}, {})", shape[0], shape[1])));
+        return Err(DynslamError::new_err(format!(
+            "movers: expected shape (M, 6), got ({}, {})",
+            shape[0], shape[1]
+        )));
     }
     let movers: Vec<MovingObstacle> = movers
         .as_array()
@@ -57,21 +69,47 @@ fn choose_velocity(
     };
     let has_lethal = lethal.is_some();
     drop(lethal);
-    let config = AvoidConfig { robot_radius, margin, horizon, static_horizon, step, max_speed, max_accel, directions };
+    let config = AvoidConfig {
+        robot_radius,
+        margin,
+        horizon,
+        static_horizon,
+        evade_static_horizon,
+        step,
+        max_speed,
+        max_accel,
+        directions,
+        flow_weight,
+        flow_max_turn,
+        braking,
+    };
+    let flow_map: Option<&dynslam_core::nav::FlowMap> = flow.as_deref().map(|f| &f.flow);
     let choice = py
         .detach(|| {
-            let grid = LethalCells { cells: &cells, width, height, origin: Point2::new(origin.0, origin.1), resolution };
+            let grid = LethalCells {
+                cells: &cells,
+                width,
+                height,
+                origin: Point2::new(origin.0, origin.1),
+                resolution,
+            };
             core_choose(
                 Point2::new(position.0, position.1),
                 Vector2::new(current.0, current.1),
                 Vector2::new(wanted.0, wanted.1),
                 &movers,
                 has_lethal.then_some(&grid),
+                flow_map,
                 &config,
             )
         })
         .map_err(to_py_err)?;
-    Ok((choice.velocity.x, choice.velocity.y, choice.clearance, choice.evasive))
+    Ok((
+        choice.velocity.x,
+        choice.velocity.y,
+        choice.clearance,
+        choice.evasive,
+    ))
 }
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -8,7 +8,7 @@ use dynslam_core::nav::frontier::{frontier_groups, next_frontier_goal_excluding,
 use dynslam_core::nav::testgrid::{generate, GridKind};
 use dynslam_core::nav::{
     distance_to_path as core_distance_to_path, first_conflict as core_first_conflict, free_goal_near,
-    reachable_goal_near, resample, shortcut, DynamicFootprint, NavConfig, NavMap, UnknownPolicy,
+    reachable_goal_near, resample, shortcut, DynamicFootprint, FlowMap, NavConfig, NavMap, UnknownPolicy,
 };
 use nalgebra::{Point2, Vector2};
 use numpy::ndarray::Array2;
@@ -460,8 +460,104 @@ fn bench_grid<'py>(py: Python<'py>, kind: &str, size: usize, seed: u64) -> PyRes
     grid_array(py, cells, size, size)
 }
 
+/// Where and which way people and vehicles have been seen moving, to predict movers along
+/// the ways others took (see dynslam_core::nav::flow).
+#[pyclass(name = "FlowMap", module = "dynslam._core")]
+pub struct PyFlowMap {
+    pub(crate) flow: FlowMap,
+}
+
+#[pymethods]
+impl PyFlowMap {
+    /// An empty map of cells `resolution` m wide; a cell steers predictions once it has seen
+    /// `min_seconds` of motion.
+    #[new]
+    #[pyo3(signature = (resolution = 0.2, min_seconds = 1.0))]
+    fn new(resolution: f64, min_seconds: f64) -> PyResult<Self> {
+        Ok(Self {
+            flow: FlowMap::new(resolution, min_seconds).map_err(to_py_err)?,
+        })
+    }
+
+    /// Adds `seconds` of motion for each row of `positions` (N, 2) moving at the same row of
+    /// `velocities` (N, 2). Checks every row before recording any.
+    fn record(
+        &mut self,
+        py: Python<'_>,
+        positions: PyReadonlyArray2<'_, f64>,
+        velocities: PyReadonlyArray2<'_, f64>,
+        seconds: f64,
+    ) -> PyResult<()> {
+        let p = points("positions", &positions)?;
+        let v: Vec<Vector2<f64>> = points("velocities", &velocities)?
+            .into_iter()
+            .map(|q| q.coords)
+            .collect();
+        let flow = &mut self.flow;
+        py.detach(|| flow.record(&p, &v, seconds))
+            .map_err(to_py_err)
+    }
+
+    /// Predicted positions (steps, 2) of a mover at (x, y) moving at (vx, vy), every `step` s.
+    #[pyo3(signature = (x, y, vx, vy, steps = 30, step = 0.1, max_turn = 3.0))]
+    #[allow(clippy::too_many_arguments)]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        x: f64,
+        y: f64,
+        vx: f64,
+        vy: f64,
+        steps: usize,
+        step: f64,
+        max_turn: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        for (name, v) in [
+            ("x", x),
+            ("y", y),
+            ("vx", vx),
+            ("vy", vy),
+            ("step", step),
+            ("max_turn", max_turn),
+        ] {
+            if !v.is_finite() {
+                return Err(DynslamError::new_err(format!(
+                    "predict: {name} must be finite, got {v}"
+                )));
+            }
+        }
+        if steps > 100_000 {
+            return Err(DynslamError::new_err(format!(
+                "predict: steps must be at most 100000, got {steps}"
+            )));
+        }
+        let path = self.flow.predict(
+            Point2::new(x, y),
+            Vector2::new(vx, vy),
+            steps,
+            step,
+            max_turn,
+        );
+        let flat: Vec<f64> = path.iter().flat_map(|(p, _)| [p.x, p.y]).collect();
+        grid_array(py, flat, steps, 2)
+    }
+
+    fn __len__(&self) -> usize {
+        self.flow.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "FlowMap(resolution={}, cells={})",
+            self.flow.resolution(),
+            self.flow.len()
+        )
+    }
+}
+
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyNavMap>()?;
+    m.add_class::<PyFlowMap>()?;
     m.add_function(wrap_pyfunction!(first_conflict, m)?)?;
     m.add_function(wrap_pyfunction!(distance_to_path, m)?)?;
     m.add_function(wrap_pyfunction!(astar_grid, m)?)?;

@@ -25,6 +25,7 @@ pub mod astar;
 pub mod config;
 pub mod distance;
 pub mod dynamic;
+pub mod flow;
 pub mod frontier;
 pub mod goal;
 pub mod navmap;
@@ -35,6 +36,7 @@ pub mod testgrid;
 pub use astar::{AStar, BinaryGrid, GridCosts, GridPath, WeightGrid};
 pub use config::{NavConfig, UnknownPolicy};
 pub use dynamic::{DynamicFootprint, DynamicLayer};
+pub use flow::FlowMap;
 pub use frontier::{
     frontier_groups, next_frontier_goal, next_frontier_goal_excluding, FrontierConfig, FrontierGoal, FrontierGroup,
 };
