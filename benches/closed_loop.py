@@ -1,7 +1,8 @@
 """Closed-loop runs in the simulator: navigation to a goal and exploration among walking people.
 
-    python benches/closed_loop.py [--runs 20] [--modes goal,explore] [--scenario demo-hall]
-                                  [--goal 8,-6] [--max-time 240] [--json out.json]
+    python benches/closed_loop.py [--runs 20] [--first-seed 0] [--modes goal,explore]
+                                  [--scenario demo-hall] [--goal 8,-6] [--max-time 240]
+                                  [--jobs 2] [--json out.json]
 
 Each run is one seed of the scenario (the people's paths, speeds and timing change with it). It
 prints one line per run and a Markdown table of the totals: collisions (a person's or cart's
@@ -17,9 +18,20 @@ import json
 import statistics
 import sys
 import time
+from multiprocessing import Pool
 from pathlib import Path
 
 from dynslam.closed_loop import ClosedLoopConfig, run
+
+
+def _one(job: tuple[str, str, int, tuple[float, float], float]) -> dict:
+    scenario, mode, seed, goal, max_time = job
+    t0 = time.perf_counter()
+    config = ClosedLoopConfig(scenario=scenario, seed=seed, mode=mode,
+                              goal=goal if mode == "goal" else None, max_time=max_time)
+    m = run(config).metrics.to_dict()
+    m["wall_s"] = time.perf_counter() - t0
+    return m
 
 
 def main() -> int:
@@ -30,24 +42,31 @@ def main() -> int:
     parser.add_argument("--scenario", default="demo-hall")
     parser.add_argument("--goal", default="8,-6")
     parser.add_argument("--max-time", type=float, default=240.0)
+    parser.add_argument("--jobs", type=int, default=1, help="runs at once (processes); wall s is per run")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     goal = tuple(float(v) for v in args.goal.split(","))
+    jobs = [(args.scenario, mode, seed, goal, args.max_time)
+            for mode in args.modes.split(",") for seed in range(args.first_seed, args.first_seed + args.runs)]
     rows = []
-    for mode in args.modes.split(","):
-        for seed in range(args.first_seed, args.first_seed + args.runs):
-            t0 = time.perf_counter()
-            config = ClosedLoopConfig(scenario=args.scenario, seed=seed, mode=mode,
-                                      goal=goal if mode == "goal" else None, max_time=args.max_time)
-            m = run(config).metrics.to_dict()
-            m["wall_s"] = time.perf_counter() - t0
-            rows.append(m)
-            extra = (f"reached {m['goal_reached']} in {m['time_to_goal_s']} s, path x{m['path_ratio']:.2f}"
-                     if mode == "goal" and m["path_ratio"] else f"coverage {m['coverage']}, complete {m['exploration_complete']}")
-            print(f"{mode} seed {seed}: collisions {m['collisions']} (min gap {m['min_mover_gap']:.2f} m), "
-                  f"{extra}, stops {m['stops']}, replans {sum(m['replans'].values())}, "
-                  f"{m['time_s']:.1f} s simulated in {m['wall_s']:.1f} s, {m['ms_per_cycle']:.1f} ms/cycle",
-                  file=sys.stderr, flush=True)
+
+    def report(m: dict) -> None:
+        rows.append(m)
+        mode, seed = m["mode"], m["seed"]
+        extra = (f"reached {m['goal_reached']} in {m['time_to_goal_s']} s, path x{m['path_ratio']:.2f}"
+                 if mode == "goal" and m["path_ratio"] else f"coverage {m['coverage']}, complete {m['exploration_complete']}")
+        print(f"{mode} seed {seed}: collisions {m['collisions']} (min gap {m['min_mover_gap']:.2f} m), "
+              f"{extra}, stops {m['stops']}, replans {sum(m['replans'].values())}, "
+              f"{m['time_s']:.1f} s simulated in {m['wall_s']:.1f} s, {m['ms_per_cycle']:.1f} ms/cycle",
+              file=sys.stderr, flush=True)
+
+    if args.jobs > 1:
+        with Pool(args.jobs) as pool:
+            for m in pool.imap(_one, jobs):
+                report(m)
+    else:
+        for job in jobs:
+            report(_one(job))
     print("| mode | runs | collisions | runs with a collision | min gap (m) | goal reached | coverage min / mean | "
           "complete | sim time mean (s) | path / shortest mean (max) | stops mean | re-plans mean | ms/cycle mean (p95 max) | wall s mean |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
