@@ -44,6 +44,9 @@ pub struct MovingObstacle {
     pub half_length: f64,
 }
 
+/// Most steps a roll-out may have: a step of a microsecond would make a check take hours.
+const MAX_STEPS: f64 = 10_000.0;
+
 /// Below this speed (m/s) a mover's heading is unknown and its footprint a disc.
 const HEADING_SPEED: f64 = 0.2;
 
@@ -270,6 +273,13 @@ impl AvoidConfig {
         }
         positive("horizon", self.horizon, 60.0)?;
         positive("step", self.step, self.horizon)?;
+        if self.horizon / self.step > MAX_STEPS {
+            return Err(CoreError::OutOfRange {
+                field: "step".into(),
+                value: self.step,
+                expected: format!("at least horizon / {MAX_STEPS} (at most {MAX_STEPS} steps a roll-out)"),
+            });
+        }
         positive("static_horizon", self.static_horizon, 60.0)?;
         positive("evade_static_horizon", self.evade_static_horizon, 60.0)?;
         positive("max_speed", self.max_speed, 100.0)?;
