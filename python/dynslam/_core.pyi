@@ -313,6 +313,7 @@ def choose_velocity(
     current: tuple[float, float],
     wanted: tuple[float, float],
     movers: npt.NDArray[np.float64],
+    previous: tuple[float, float] | None = None,
     lethal: npt.NDArray[np.uint8] | None = None,
     origin: tuple[float, float] = (0.0, 0.0),
     resolution: float = 0.05,
@@ -329,6 +330,7 @@ def choose_velocity(
     flow_weight: float = 1.0,
     flow_max_turn: float = 3.0,
     braking: bool = True,
+    commit_weight: float = 1.0,
 ) -> tuple[float, float, float, bool]:
     """A safe velocity near ``wanted`` against movers (M, 6: x, y, vx, vy, radius, half_length) and lethal
     cells; returns (vx, vy, clearance, evasive)."""

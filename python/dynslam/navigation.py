@@ -114,6 +114,8 @@ class NavigationConfig:
     flow_resolution: float = 0.2
     flow_min_seconds: float = 1.0
     avoid_flow_weight: float = 1.0
+    #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``).
+    avoid_commit_weight: float = 1.0
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1
     #: Extra berth (m per m/s of a mover's speed) its footprint gets in the navigation map: a
@@ -190,6 +192,7 @@ class Navigator:
         #: Where and which way tracked objects have been seen moving (see ``flow_resolution``).
         self.flow = _core.FlowMap(self.config.flow_resolution, self.config.flow_min_seconds)
         self._last_stamp: float | None = None
+        self._last_evasive: tuple[float, float] | None = None
 
     # --- the map ---------------------------------------------------------------------------
 
@@ -524,6 +527,7 @@ class Navigator:
             current,
             wanted,
             movers,
+            self._last_evasive,
             self._static_lethal,
             self._map.origin,
             self._map.resolution,
@@ -536,5 +540,7 @@ class Navigator:
             evade_static_horizon=cfg.avoid_evade_static_horizon,
             braking=cfg.avoid_braking,
             flow_weight=cfg.avoid_flow_weight,
+            commit_weight=cfg.avoid_commit_weight,
         )
+        self._last_evasive = (vx, vy) if evasive else None
         return NavStep((vx, vy), self._path, replan, stopped, evasive)

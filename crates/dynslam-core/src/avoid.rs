@@ -226,6 +226,10 @@ pub struct AvoidConfig {
     /// Whether steps aside are also judged held for a while and then braked (see
     /// [`choose_velocity`]). Default true.
     pub braking: bool,
+    /// Weight of the change from the previous cycle's step aside (in units of the top speed,
+    /// squared) in a candidate's cost. Default 1.0: as much as deviating from the wanted
+    /// velocity, so that the robot commits to a side.
+    pub commit_weight: f64,
 }
 
 impl Default for AvoidConfig {
@@ -243,6 +247,7 @@ impl Default for AvoidConfig {
             flow_weight: 1.0,
             flow_max_turn: 3.0,
             braking: true,
+            commit_weight: 1.0,
         }
     }
 }
@@ -287,6 +292,7 @@ impl AvoidConfig {
         for (field, v) in [
             ("flow_weight", self.flow_weight),
             ("flow_max_turn", self.flow_max_turn),
+            ("commit_weight", self.commit_weight),
         ] {
             finite(field, v)?;
             if !(0.0..=100.0).contains(&v) {
@@ -329,6 +335,7 @@ pub fn choose_velocity(
     position: Point2<f64>,
     current: Vector2<f64>,
     wanted: Vector2<f64>,
+    previous: Option<Vector2<f64>>,
     movers: &[MovingObstacle],
     lethal: Option<&LethalCells<'_>>,
     flow: Option<&FlowMap>,
@@ -438,13 +445,20 @@ pub fn choose_velocity(
             return;
         }
         let deviation = (v - wanted).norm() / config.max_speed;
-        let cost = INTRUSION_WEIGHT * r.intrusion + deviation * deviation;
+        // Once stepping aside, keep to the step: a robot that swings from one side to the
+        // other every cycle crosses the walker's way, above all when its commands go over a
+        // radio that passes one every half second.
+        let swing = previous.map_or(0.0, |p| (v - p).norm() / config.max_speed);
+        let cost = INTRUSION_WEIGHT * r.intrusion + deviation * deviation + config.commit_weight * swing * swing;
         if best.is_none_or(|(c, _, _)| cost < c) {
             best = Some((cost, v, r.clearance));
         }
     };
     consider(wanted, first);
     consider(Vector2::zeros(), evade(Vector2::zeros()));
+    if let Some(p) = previous.map(|p| clamp_norm(p, config.max_speed)) {
+        consider(p, evade(p));
+    }
     for k in 0..config.directions {
         let a = std::f64::consts::TAU * k as f64 / config.directions as f64;
         let dir = Vector2::new(a.cos(), a.sin());
@@ -588,6 +602,7 @@ mod tests {
             Point2::origin(),
             wanted,
             wanted,
+            None,
             &[walker(0.0, 6.0, 1.0, 0.0)],
             None,
             None,
@@ -607,6 +622,7 @@ mod tests {
             Point2::origin(),
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &movers,
             None,
             None,
@@ -638,6 +654,7 @@ mod tests {
             Point2::origin(),
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &movers,
             Some(&lethal),
             None,
@@ -676,7 +693,7 @@ mod tests {
         };
         let wanted = Vector2::new(0.5, 0.0);
         let choice =
-            choose_velocity(Point2::origin(), wanted, wanted, &[cart], None, None, &c).expect("ok");
+            choose_velocity(Point2::origin(), wanted, wanted, None, &[cart], None, None, &c).expect("ok");
         assert!(choice.velocity.y.abs() < 0.2, "{choice:?}");
     }
 
@@ -709,6 +726,7 @@ mod tests {
             robot,
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &movers,
             None,
             None,
@@ -720,6 +738,7 @@ mod tests {
             robot,
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &movers,
             None,
             Some(&flow),
@@ -742,6 +761,7 @@ mod tests {
             Point2::origin(),
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &movers,
             None,
             None,
@@ -754,6 +774,7 @@ mod tests {
             Point2::origin(),
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &[],
             None,
             None,
@@ -768,6 +789,7 @@ mod tests {
             Point2::origin(),
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &[],
             None,
             None,
@@ -787,6 +809,7 @@ mod tests {
             Point2::origin(),
             Vector2::zeros(),
             Vector2::zeros(),
+            None,
             &[],
             Some(&lethal),
             None,

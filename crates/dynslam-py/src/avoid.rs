@@ -15,9 +15,9 @@ use crate::{to_py_err, DynslamError};
 /// must not enter, row 0 at the bottom, its lower-left corner at `origin`. Returns
 /// (vx, vy, clearance, evasive).
 #[pyfunction]
-#[pyo3(signature = (position, current, wanted, movers, lethal = None, origin = (0.0, 0.0), resolution = 0.05, flow = None,
+#[pyo3(signature = (position, current, wanted, movers, previous = None, lethal = None, origin = (0.0, 0.0), resolution = 0.05, flow = None,
     robot_radius = 0.3, margin = 0.25, horizon = 3.0, static_horizon = 0.6, evade_static_horizon = 1.5, step = 0.1, max_speed = 0.6, max_accel = 0.8, directions = 16,
-    flow_weight = 1.0, flow_max_turn = 3.0, braking = true))]
+    flow_weight = 1.0, flow_max_turn = 3.0, braking = true, commit_weight = 1.0))]
 #[allow(clippy::too_many_arguments)]
 fn choose_velocity(
     py: Python<'_>,
@@ -25,6 +25,7 @@ fn choose_velocity(
     current: (f64, f64),
     wanted: (f64, f64),
     movers: PyReadonlyArray2<'_, f64>,
+    previous: Option<(f64, f64)>,
     lethal: Option<PyReadonlyArray2<'_, u8>>,
     origin: (f64, f64),
     resolution: f64,
@@ -41,6 +42,7 @@ fn choose_velocity(
     flow_weight: f64,
     flow_max_turn: f64,
     braking: bool,
+    commit_weight: f64,
 ) -> PyResult<(f64, f64, f64, bool)> {
     let shape = movers.shape();
     if shape[1] != 6 {
@@ -82,6 +84,7 @@ fn choose_velocity(
         flow_weight,
         flow_max_turn,
         braking,
+        commit_weight,
     };
     let flow_map: Option<&dynslam_core::nav::FlowMap> = flow.as_deref().map(|f| &f.flow);
     let choice = py
@@ -97,6 +100,7 @@ fn choose_velocity(
                 Point2::new(position.0, position.1),
                 Vector2::new(current.0, current.1),
                 Vector2::new(wanted.0, wanted.1),
+                previous.map(|p| Vector2::new(p.0, p.1)),
                 &movers,
                 has_lethal.then_some(&grid),
                 flow_map,
