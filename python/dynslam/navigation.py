@@ -115,7 +115,10 @@ class NavigationConfig:
     flow_min_seconds: float = 1.0
     avoid_flow_weight: float = 1.0
     #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``).
-    avoid_commit_weight: float = 1.0
+    #: 0 where every cycle's command acts at once (the simulator: 1.0 there collided more, 15
+    #: against 12 in 40 explore runs); the live loop, whose radio passes a velocity about every
+    #: half second, uses ``LiveConfig.commit_weight``.
+    avoid_commit_weight: float = 0.0
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1
     #: Extra berth (m per m/s of a mover's speed) its footprint gets in the navigation map: a
