@@ -51,7 +51,6 @@ The status line (stderr) is rewritten in place (``\\r``) on a terminal, else pri
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import math
@@ -133,14 +132,13 @@ class LiveConfig:
     status_interval: float = 5.0
     status: bool = True
     print_summary: bool = True
-    #: Weight the navigator's velocity check gives to keeping its step aside from cycle to
-    #: cycle (``NavigationConfig.avoid_commit_weight``). 1.0: the radio passes an evasive
-    #: velocity about every half second, and one that swings from side to side every cycle has
-    #: the robot execute whichever got through, across the walker's way.
-    commit_weight: float = 1.0
     #: Occupancy grid resolution (m), navigation and detector parameters.
     resolution: float = 0.05
-    navigation: NavigationConfig = field(default_factory=NavigationConfig)
+    #: Navigation parameters. The velocity check commits to its step aside
+    #: (``avoid_commit_weight`` 1.0): the radio passes an evasive velocity about every half
+    #: second, and one that swings from side to side every cycle has the robot execute
+    #: whichever got through, across the walker's way.
+    navigation: NavigationConfig = field(default_factory=lambda: NavigationConfig(avoid_commit_weight=1.0))
     detector: DetectorConfig = field(default_factory=DetectorConfig)
 
 
@@ -570,7 +568,7 @@ def run_live(
         range_min=cfg.range_min, range_max=cfg.range_max,
     )
 
-    navigator = Navigator(dataclasses.replace(nav_cfg, avoid_commit_weight=cfg.commit_weight), mode=cfg.mode, goal=goal)
+    navigator = Navigator(nav_cfg, mode=cfg.mode, goal=goal)
     perception = Perception(
         navigator, start, slam=Slam(keep_scans=False), detector=cfg.detector, resolution=cfg.resolution
     )

@@ -117,7 +117,7 @@ class NavigationConfig:
     #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``).
     #: 0 where every cycle's command acts at once (the simulator: 1.0 there collided more, 15
     #: against 12 in 40 explore runs); the live loop, whose radio passes a velocity about every
-    #: half second, uses ``LiveConfig.commit_weight``.
+    #: half second, sets 1.0 in its ``LiveConfig.navigation`` default.
     avoid_commit_weight: float = 0.0
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1

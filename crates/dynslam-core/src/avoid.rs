@@ -331,6 +331,7 @@ pub struct Choice {
 /// `lethal`, the one that best trades intrusion into the margin (deeper and sooner costs more,
 /// overlap ten times more) against deviation from `wanted`. `current` is the robot's velocity now; the roll-outs
 /// reach each candidate within the acceleration limit. Non-finite inputs are errors.
+#[allow(clippy::too_many_arguments)] // the robot's state, its movers and its map: each a separate input
 pub fn choose_velocity(
     position: Point2<f64>,
     current: Vector2<f64>,
@@ -406,7 +407,8 @@ pub fn choose_velocity(
             config.evade_static_horizon,
             config,
         );
-        if !config.braking {
+        // Standing still braked is standing still.
+        if !config.braking || target == Vector2::zeros() {
             return held;
         }
         BRAKE_AFTER
@@ -585,6 +587,17 @@ fn rollout(
 mod tests {
     use super::*;
 
+    /// The choice for a robot standing at `at` that wants to stay there.
+    fn standing(
+        at: Point2<f64>,
+        movers: &[MovingObstacle],
+        lethal: Option<&LethalCells<'_>>,
+        flow: Option<&FlowMap>,
+        config: &AvoidConfig,
+    ) -> Result<Choice> {
+        choose_velocity(at, Vector2::zeros(), Vector2::zeros(), None, movers, lethal, flow, config)
+    }
+
     fn walker(x: f64, y: f64, vx: f64, vy: f64) -> MovingObstacle {
         MovingObstacle {
             position: Point2::new(x, y),
@@ -618,16 +631,7 @@ mod tests {
         let c = AvoidConfig::default();
         // A walker 2.5 m ahead walking straight at the robot at 1.2 m/s.
         let movers = [walker(2.5, 0.0, -1.2, 0.0)];
-        let choice = choose_velocity(
-            Point2::origin(),
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &movers,
-            None,
-            None,
-            &c,
-        )
+        let choice = standing(Point2::origin(), &movers, None, None, &c)
         .expect("ok");
         assert!(choice.evasive);
         assert!(choice.clearance > 0.15, "{choice:?}");
@@ -650,16 +654,7 @@ mod tests {
             resolution: 0.1,
         };
         let movers = [walker(2.5, 0.0, -1.2, 0.0)];
-        let choice = choose_velocity(
-            Point2::origin(),
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &movers,
-            Some(&lethal),
-            None,
-            &c,
-        )
+        let choice = standing(Point2::origin(), &movers, Some(&lethal), None, &c)
         .expect("ok");
         assert!(choice.velocity.y < 0.0, "{choice:?}");
     }
@@ -722,28 +717,10 @@ mod tests {
         let movers = [walker(1.0, 0.0, 1.0, 0.0)];
         let c = AvoidConfig::default();
         let robot = Point2::new(3.35, 1.8);
-        let blind = choose_velocity(
-            robot,
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &movers,
-            None,
-            None,
-            &c,
-        )
+        let blind = standing(robot, &movers, None, None, &c)
         .expect("ok");
         assert!(!blind.evasive, "{blind:?}");
-        let seeing = choose_velocity(
-            robot,
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &movers,
-            None,
-            Some(&flow),
-            &c,
-        )
+        let seeing = standing(robot, &movers, None, Some(&flow), &c)
         .expect("ok");
         assert!(seeing.evasive, "{seeing:?}");
     }
@@ -757,44 +734,17 @@ mod tests {
             radius: 0.2,
             half_length: 0.0,
         }];
-        let err = choose_velocity(
-            Point2::origin(),
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &movers,
-            None,
-            None,
-            &c,
-        )
+        let err = standing(Point2::origin(), &movers, None, None, &c)
         .unwrap_err();
         assert!(err.to_string().contains("movers[0].x"), "{err}");
         let bad = AvoidConfig { horizon: 0.0, ..c };
-        assert!(choose_velocity(
-            Point2::origin(),
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &[],
-            None,
-            None,
-            &bad
-        )
+        assert!(standing(Point2::origin(), &[], None, None, &bad)
         .is_err());
         let bad = AvoidConfig {
             flow_weight: f64::NAN,
             ..c
         };
-        let err = choose_velocity(
-            Point2::origin(),
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &[],
-            None,
-            None,
-            &bad,
-        )
+        let err = standing(Point2::origin(), &[], None, None, &bad)
         .unwrap_err();
         assert!(err.to_string().contains("flow_weight"), "{err}");
         let short = [0u8; 3];
@@ -805,16 +755,7 @@ mod tests {
             origin: Point2::origin(),
             resolution: 0.1,
         };
-        assert!(choose_velocity(
-            Point2::origin(),
-            Vector2::zeros(),
-            Vector2::zeros(),
-            None,
-            &[],
-            Some(&lethal),
-            None,
-            &c
-        )
+        assert!(standing(Point2::origin(), &[], Some(&lethal), None, &c)
         .is_err());
     }
 }
