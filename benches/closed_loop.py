@@ -2,13 +2,15 @@
 
     python benches/closed_loop.py [--runs 20] [--first-seed 0] [--modes goal,explore]
                                   [--scenario demo-hall] [--goal 8,-6] [--max-time 240]
-                                  [--jobs 2] [--json out.json]
+                                  [--people yielding,oblivious] [--jobs 2] [--json out.json]
 
 Each run is one seed of the scenario (the people's paths, speeds and timing change with it). It
 prints one line per run and a Markdown table of the totals: collisions (a person's or cart's
 footprint closer than 0.1 m to the robot's), goals reached where a path exists, time, path length
 against the shortest path in the static map, stops and re-plans, and for exploration the share of
-the reachable free space mapped.
+the reachable free space mapped. ``--people`` runs the same seeds with people and carts that give
+way to the robot (``yielding``, after their reaction time) and with people who walk their schedule
+through it (``oblivious``, the worst case); the table has a row for each.
 """
 
 from __future__ import annotations
@@ -24,10 +26,10 @@ from pathlib import Path
 from dynslam.closed_loop import ClosedLoopConfig, run
 
 
-def _one(job: tuple[str, str, int, tuple[float, float], float]) -> dict:
-    scenario, mode, seed, goal, max_time = job
+def _one(job: tuple[str, str, str, int, tuple[float, float], float]) -> dict:
+    scenario, people, mode, seed, goal, max_time = job
     t0 = time.perf_counter()
-    config = ClosedLoopConfig(scenario=scenario, seed=seed, mode=mode,
+    config = ClosedLoopConfig(scenario=scenario, seed=seed, mode=mode, people=people,  # type: ignore[arg-type]
                               goal=goal if mode == "goal" else None, max_time=max_time)
     m = run(config).metrics.to_dict()
     m["wall_s"] = time.perf_counter() - t0
@@ -42,12 +44,14 @@ def main() -> int:
     parser.add_argument("--scenario", default="demo-hall")
     parser.add_argument("--goal", default="8,-6")
     parser.add_argument("--max-time", type=float, default=240.0)
+    parser.add_argument("--people", default="yielding", help="comma-separated: yielding, oblivious")
     parser.add_argument("--jobs", type=int, default=1, help="runs at once (processes); wall s is per run")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     goal = tuple(float(v) for v in args.goal.split(","))
-    jobs = [(args.scenario, mode, seed, goal, args.max_time)
-            for mode in args.modes.split(",") for seed in range(args.first_seed, args.first_seed + args.runs)]
+    peoples, modes = args.people.split(","), args.modes.split(",")
+    jobs = [(args.scenario, people, mode, seed, goal, args.max_time)
+            for people in peoples for mode in modes for seed in range(args.first_seed, args.first_seed + args.runs)]
     rows = []
 
     def report(m: dict) -> None:
@@ -55,7 +59,7 @@ def main() -> int:
         mode, seed = m["mode"], m["seed"]
         extra = (f"reached {m['goal_reached']} in {m['time_to_goal_s']} s, path x{m['path_ratio']:.2f}"
                  if mode == "goal" and m["path_ratio"] else f"coverage {m['coverage']}, complete {m['exploration_complete']}")
-        print(f"{mode} seed {seed}: collisions {m['collisions']} (min gap {m['min_mover_gap']:.2f} m), "
+        print(f"{m['people']} {mode} seed {seed}: collisions {m['collisions']} ({m['collisions_at_rest']} at rest, min gap {m['min_mover_gap']:.2f} m), "
               f"{extra}, stops {m['stops']}, replans {sum(m['replans'].values())}, "
               f"{m['time_s']:.1f} s simulated in {m['wall_s']:.1f} s, {m['ms_per_cycle']:.1f} ms/cycle",
               file=sys.stderr, flush=True)
@@ -67,14 +71,14 @@ def main() -> int:
     else:
         for job in jobs:
             report(_one(job))
-    print("| mode | runs | collisions | runs with a collision | min gap (m) | goal reached | coverage min / mean | "
+    print("| people | mode | runs | collisions (at rest) | runs with a collision | min gap (m) | goal reached | coverage min / mean | "
           "complete | sim time mean (s) | path / shortest mean (max) | stops mean | re-plans mean | ms/cycle mean (p95 max) | wall s mean |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for mode in args.modes.split(","):
-        rs = [r for r in rows if r["mode"] == mode]
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for people, mode in ((p, m) for p in peoples for m in modes):
+        rs = [r for r in rows if r["mode"] == mode and r["people"] == people]
         if not rs:
             continue
-        coll = sum(r["collisions"] for r in rs)
+        coll = f"{sum(r['collisions'] for r in rs)} ({sum(r['collisions_at_rest'] for r in rs)})"
         with_coll = sum(1 for r in rs if r["collisions"])
         gap = min(r["min_mover_gap"] for r in rs)
         if mode == "goal":
@@ -88,7 +92,7 @@ def main() -> int:
             covs = [r["coverage"] for r in rs]
             cov = f"{min(covs):.3f} / {statistics.mean(covs):.3f}"
             complete = f"{sum(1 for r in rs if r['exploration_complete'])}/{len(rs)}"
-        print(f"| {mode} | {len(rs)} | {coll} | {with_coll} | {gap:.2f} | {reached} | {cov} | {complete} | "
+        print(f"| {people} | {mode} | {len(rs)} | {coll} | {with_coll} | {gap:.2f} | {reached} | {cov} | {complete} | "
               f"{statistics.mean(r['time_s'] for r in rs):.1f} | {ratio} | "
               f"{statistics.mean(r['stops'] for r in rs):.1f} | {statistics.mean(sum(r['replans'].values()) for r in rs):.1f} | "
               f"{statistics.mean(r['ms_per_cycle'] for r in rs):.1f} ({max(r['ms_per_cycle_p95'] for r in rs):.1f}) | "

@@ -198,3 +198,12 @@ def test_simulator_clearance_grid_is_exposed() -> None:
     grid = sim.static_clearance((x0, y0), 10, 10, 0.5)
     # Cell (0, 0) is centred 0.25 m from both outer walls.
     assert grid.shape == (10, 10) and float(grid[0, 0]) == pytest.approx(0.25, abs=1e-6)
+
+
+def test_closed_loop_people_model_is_recorded_and_checked() -> None:
+    m = run(ClosedLoopConfig(scenario=str(E2E_ROOM), seed=1, mode="goal", goal=(2.5, -0.5), max_time=60.0,
+                             people="oblivious")).metrics
+    assert m.people == "oblivious" and m.goal_reached
+    assert 0 <= m.collisions_at_rest <= m.collisions
+    with pytest.raises(DynslamError, match="people"):
+        run(ClosedLoopConfig(people="polite"))  # type: ignore[arg-type]

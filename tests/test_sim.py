@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynslam import DynslamError, sim
+from dynslam import DynslamError, _core, sim
 from dynslam.datasets import open_dataset
 
 SCENARIOS = sim.scenario_names()
@@ -223,3 +223,38 @@ def test_bad_world_files_name_the_file_and_the_place(tmp_path: Path) -> None:
         sim.load_simulator("no-such-scenario")
     with pytest.raises(DynslamError, match="missing.toml"):
         sim.load_simulator(tmp_path / "missing.toml")
+
+
+_CORRIDOR = """
+name = "corridor"
+scans = 400
+[sensor]
+pose = [1.0, 0.1, 0.0]
+[lidar]
+noise_std = 0.0
+[[walls]]
+points = [[-5.0, -1.5], [5.0, -1.5], [5.0, 1.5], [-5.0, 1.5]]
+closed = true
+[[movers]]
+kind = "%s"
+path = [[-4.0, 0.0], [4.0, 0.0]]
+speed = %g
+jitter = 0.0
+"""
+
+
+@pytest.mark.parametrize(("kind", "speed", "reach"), [("person", 1.2, 0.25), ("cart", 1.8, 0.6)])
+def test_people_and_carts_give_way_to_a_robot_in_their_way_unless_oblivious(kind: str, speed: float, reach: float) -> None:
+    def closest(give_way: bool) -> float:
+        s = _core.Simulator.from_toml(_CORRIDOR % (kind, speed), "corridor.toml", 4)
+        s.set_pose([1.0, 0.1, 0.0])
+        s.set_give_way(0.3 if give_way else None)
+        return min(
+            float(np.hypot(m["pose"][0] - 1.0, m["pose"][1] - 0.1)) for _ in range(80) for m in s.step().movers
+        )
+
+    # It stands short of the robot's footprint with room to spare, or walks through it.
+    assert closest(True) > reach + 0.3 + 0.1
+    assert closest(False) < 0.2
+    with pytest.raises(DynslamError, match="robot_radius"):
+        _core.Simulator.scenario("demo-hall", 0).set_give_way(-1.0)

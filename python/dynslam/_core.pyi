@@ -75,6 +75,9 @@ class Simulator:
     def step(self) -> SimScan: ...
     def set_pose(self, pose: list[float]) -> None: ...
     def command(self, vx: float, vy: float, omega: float, dt: float) -> tuple[float, float, float]: ...
+    def set_give_way(self, robot_radius: float | None) -> None:
+        """People and carts give way to the commanded robot of robot_radius (m) after their
+        reaction time; None (the default) keeps them oblivious, walking through it."""
     def static_bounds(self) -> tuple[float, float, float, float] | None:
         """(x_min, y_min, x_max, y_max) of the static world, or None for an empty world."""
     def static_clearance(

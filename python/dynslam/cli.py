@@ -214,6 +214,7 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
         goal=goal,
         max_time=args.max_time,
         use_slam=not args.true_poses,
+        people=args.people,
     )
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -268,6 +269,12 @@ def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
     p.add_argument("--no-rerun", action="store_true", help="no .rrd recording")
     p.add_argument("--true-poses", action="store_true", help="the simulator's poses instead of SLAM")
+    p.add_argument(
+        "--people",
+        choices=("yielding", "oblivious"),
+        default="yielding",
+        help="people and carts give way to the robot as in a working hall (default), or walk through it (worst case)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

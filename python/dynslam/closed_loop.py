@@ -52,6 +52,11 @@ class ClosedLoopConfig:
     max_time: float = 240.0
     #: Poses from the embedded SLAM (True) or the simulator's exact ones (False).
     use_slam: bool = True
+    #: How the simulated people and carts treat the robot: "yielding" (they see it after a
+    #: reaction time, slow down and stand short of it where it is in their way, as people and
+    #: drivers in a working hall do; after 6 s of waiting they walk on regardless) or
+    #: "oblivious" (they walk their schedule through it: the worst case).
+    people: Literal["yielding", "oblivious"] = "yielding"
     #: Relative standard deviation of the wheel odometry SLAM gets (per unit distance).
     odometry_noise: float = 0.02
     #: Occupancy grid resolution (m).
@@ -69,12 +74,17 @@ class RunMetrics:
     scenario: str
     seed: int
     mode: str
+    #: How the simulated people treated the robot ("yielding" or "oblivious").
+    people: str
     #: Cycles run and simulated seconds.
     cycles: int
     time_s: float
     #: Collision episodes: a person's footprint (a disc of 0.25 m) or a cart's (its box) closer
     #: than 0.1 m to the robot's.
     collisions: int
+    #: Those of the collisions that began while the robot stood still (under 0.05 m/s): a
+    #: mover walked into it.
+    collisions_at_rest: int
     #: Smallest gap (m) between the robot's footprint and any mover's over the run.
     min_mover_gap: float
     #: Smallest gap (m) between the robot's footprint and static structure.
@@ -238,6 +248,8 @@ def run(
         raise DynslamError(f"mode must be 'explore' or 'goal', got {config.mode!r}")
     if config.mode == "goal" and config.goal is None:
         raise DynslamError("mode 'goal' needs a goal (x, y)")
+    if config.people not in ("yielding", "oblivious"):
+        raise DynslamError(f"people must be 'yielding' or 'oblivious', got {config.people!r}")
     if not (math.isfinite(config.max_time) and config.max_time > 0):
         raise DynslamError(f"max_time must be a positive number of seconds, got {config.max_time}")
     sim = load_simulator(config.scenario, config.seed)
@@ -250,6 +262,7 @@ def run(
     dt = sim.interval
     start = np.array(_start_pose(sim), dtype=np.float64)
     sim.set_pose([float(v) for v in start])
+    sim.set_give_way(nav_cfg.robot_radius if config.people == "yielding" else None)
     truth = StaticTruth(sim, start, nav_cfg.robot_radius)
     goal = None if config.goal is None else (float(config.goal[0]), float(config.goal[1]))
     if goal is not None and not all(math.isfinite(v) for v in goal):
@@ -278,6 +291,7 @@ def run(
     object_tracks: list[int] = []
     cycle_ms: list[float] = []
     collisions = 0
+    collisions_at_rest = 0
     in_contact: set[int] = set()
     min_mover_gap = math.inf
     min_static_gap = math.inf
@@ -289,6 +303,7 @@ def run(
     stamp = 0.0
 
     while True:
+        executed = float(np.hypot(*velocity))  # the speed that brought the robot to this scan
         s = sim.step()
         stamp = s.stamp
         t0 = time.perf_counter()
@@ -327,7 +342,10 @@ def run(
             min_mover_gap = min(min_mover_gap, gap)
             if gap < COLLISION_GAP:
                 touching.add(int(m["id"]))
-        collisions += len(touching - in_contact)
+        began = len(touching - in_contact)
+        collisions += began
+        if executed < 0.05:
+            collisions_at_rest += began
         in_contact = touching
         min_static_gap = min(min_static_gap, truth.clearance_at(true_pose[0], true_pose[1]) - nav_cfg.robot_radius)
         for o in objects:
@@ -390,9 +408,11 @@ def run(
         scenario=str(config.scenario),
         seed=config.seed,
         mode=config.mode,
+        people=config.people,
         cycles=index,
         time_s=stamp,
         collisions=collisions,
+        collisions_at_rest=collisions_at_rest,
         min_mover_gap=min_mover_gap,
         min_static_gap=min_static_gap,
         goal_reached=None if goal is None else goal_time is not None,

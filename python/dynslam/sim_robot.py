@@ -88,7 +88,9 @@ class SimulatedRobot:
     ``world``: a built-in scenario or a world file (``.toml``/``.json``); its sensor pose is the
     start (or ``start``). ``key``: the link key (bytes). ``watchdog_s``: the robot's watchdog.
     ``max_speed`` / ``max_accel`` / ``max_omega``: the waypoint follower's limits.
-    ``radio_url``: the robot's modem (a pyserial URL), or an open port object.
+    ``radio_url``: the robot's modem (a pyserial URL), or an open port object. ``people``:
+    "yielding" (people and carts give way to the robot, see
+    :meth:`dynslam._core.Simulator.set_give_way`) or "oblivious" (they walk through it).
     """
 
     def __init__(
@@ -109,6 +111,7 @@ class SimulatedRobot:
         max_omega: float = 1.0,
         position_tolerance: float = 0.1,
         robot_radius: float = 0.3,
+        people: str = "yielding",
     ) -> None:
         import serial
 
@@ -119,6 +122,8 @@ class SimulatedRobot:
 
         if not rate_hz > 0:
             raise DynslamError(f"rate_hz must be > 0, got {rate_hz}")
+        if people not in ("yielding", "oblivious"):
+            raise DynslamError(f"people must be 'yielding' or 'oblivious', got {people!r}")
         self.world = str(world)
         self.seed = seed
         self.sim = load_simulator(world, seed)
@@ -128,6 +133,7 @@ class SimulatedRobot:
         self.kinds = self.sim.mover_kinds()
         self.start_pose = tuple(float(v) for v in (start if start is not None else _start_pose(self.sim)))
         self.sim.set_pose(list(self.start_pose))
+        self.sim.set_give_way(robot_radius if people == "yielding" else None)
         self.pose = self.start_pose
         #: Body-frame velocity executed in the last tick.
         self.velocity = (0.0, 0.0, 0.0)
@@ -331,11 +337,12 @@ def run_e2e(
     on_cycle: Any = None,
     during: Any = None,
     goal_tolerance: float | None = None,
+    people: str = "yielding",
     **live_options: Any,
 ) -> E2EResult:
     """The live loop against a :class:`SimulatedRobot` in this process: the lidar over TCP on
     127.0.0.1, the commands over the simulated modem ``lorasim://channel`` with ``loss`` on
-    both sides. ``during(robot)`` runs in a thread alongside (fault injection);
+    both sides; ``people`` as for :class:`SimulatedRobot`. ``during(robot)`` runs in a thread alongside (fault injection);
     ``live_options`` go to :class:`dynslam.live.LiveConfig`."""
     from dynslam.live import LiveConfig, run_live
     from dynslam.robot import load_key, lorasim
@@ -345,7 +352,7 @@ def run_e2e(
     opts = f"&loss={loss}" if loss else ""
     robot = SimulatedRobot(
         world, seed, key=key, radio_url=f"lorasim://{channel}?side=robot{opts}&seed={radio_seed + 1000}",
-        watchdog_s=watchdog_s,
+        watchdog_s=watchdog_s, people=people,
     )
     t0 = time.monotonic()
     robot.start()
@@ -402,6 +409,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=50.0, help="physics ticks per second (default 50)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     parser.add_argument("--status-interval", type=float, default=5.0, help="seconds between status lines")
+    parser.add_argument(
+        "--people", choices=("yielding", "oblivious"), default="yielding",
+        help="people and carts give way to the robot (default), or walk through it (worst case)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -417,7 +428,7 @@ def run(args: argparse.Namespace) -> int:
         port = serial.serial_for_url(args.radio, baudrate=args.baudrate, timeout=0)
     robot = SimulatedRobot(
         args.world, args.seed, key=key, lidar_host=args.lidar_host, lidar_port=args.lidar_port,
-        radio_url=port, watchdog_s=args.watchdog, rate_hz=args.rate,
+        radio_url=port, watchdog_s=args.watchdog, rate_hz=args.rate, people=args.people,
     )
     robot.start()
     print(

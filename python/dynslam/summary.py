@@ -27,6 +27,7 @@ _KEY_ORDER = (
     "goal_reached",
     "goals_reached",
     "collisions",
+    "collisions_at_rest",
     "min_clearance_m",
     "stops",
     "replans",

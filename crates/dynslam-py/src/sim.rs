@@ -158,6 +158,13 @@ impl PySimulator {
         let p = self.inner.command(vx, vy, omega, dt).map_err(to_py_err)?;
         Ok((p.x, p.y, p.theta))
     }
+
+    /// Makes people and carts give way to the commanded robot of ``robot_radius`` (m), after
+    /// their reaction time; ``None`` (the default) keeps them oblivious, walking through it.
+    #[pyo3(signature = (robot_radius))]
+    fn set_give_way(&mut self, robot_radius: Option<f64>) -> PyResult<()> {
+        self.inner.set_give_way(robot_radius).map_err(to_py_err)
+    }
 }
 
 /// One simulated scan with its ground truth.

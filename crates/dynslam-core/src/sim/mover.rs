@@ -41,7 +41,44 @@ pub struct Mover {
     wander_wavelength: f64,
     wander_phase: f64,
     gait_phase: f64,
+    /// Seconds of its schedule the mover has lost giving way to the robot.
+    lag: f64,
+    /// The share of its scheduled speed it moves at now (1 unless it gives way).
+    pace: f64,
+    /// Seconds it has stood waiting for the robot.
+    waited: f64,
+    /// Seconds left during which it has lost patience and walks on regardless.
+    walk_on: f64,
 }
+
+/// How a mover gives way to a robot in its way: it sees the robot with a reaction delay, slows
+/// down as the robot gets near along its way, and stands `stop` short of it.
+#[derive(Debug, Clone, Copy)]
+struct Manners {
+    /// How far along its way (m) it looks for the robot.
+    look: f64,
+    /// Distance (m) short of the robot at which it stands.
+    stop: f64,
+    /// Its footprint's reach from its centre plus the room it leaves (m): the robot is in its
+    /// way where the centre's future path passes closer than this plus the robot's radius.
+    reach: f64,
+    /// Braking and starting again (m/s²).
+    decel: f64,
+    accel: f64,
+    /// Seconds between the robot's move and the mover's reaction.
+    reaction: f64,
+}
+
+/// A person sees a robot 2 m ahead, brakes hard on foot and stops 0.3 m short of it.
+const PERSON_MANNERS: Manners =
+    Manners { look: 2.0, stop: 0.3, reach: 0.25 + 0.15, decel: 2.0, accel: 1.0, reaction: 0.4 };
+/// A cart's driver looks 3.5 m ahead, brakes at 1.5 m/s² after 0.6 s, and stops 0.4 m short.
+const CART_MANNERS: Manners =
+    Manners { look: 3.5, stop: 0.4, reach: 0.7 + 0.2, decel: 1.5, accel: 0.7, reaction: 0.6 };
+/// Seconds a mover waits for a robot that stays in its way before it walks on regardless, and
+/// how long it then ignores the robot (people do not wait for ever).
+const PATIENCE: f64 = 6.0;
+const WALK_ON: f64 = 3.0;
 
 impl Mover {
     /// Builds mover `id` from its spec, drawing waypoint jitter, speed and phases from `rng`.
@@ -94,7 +131,83 @@ impl Mover {
             wander_wavelength: rng.random_range(3.0..6.0),
             wander_phase: rng.random_range(0.0..std::f64::consts::TAU),
             gait_phase: rng.random_range(0.0..std::f64::consts::TAU),
+            lag: 0.0,
+            pace: 1.0,
+            waited: 0.0,
+            walk_on: 0.0,
         }
+    }
+
+    /// The time on the mover's own schedule at world time `t`: behind by the seconds it gave way.
+    fn schedule(&self, t: f64) -> f64 {
+        t - self.lag
+    }
+
+    /// Advances the mover's giving way by `dt` seconds at world time `t`, for a robot of
+    /// `robot_radius` that was at `robot` one reaction time ago (see [`Mover::reaction`]). It
+    /// slows down and stands short of the robot where the robot is in its way ahead, and goes on
+    /// when the way is clear, or when it has waited longer than its patience.
+    pub fn give_way(&mut self, t: f64, dt: f64, robot: Point2<f64>, robot_radius: f64) {
+        let manners = self.manners();
+        if self.speed == 0.0 || dt.is_nan() || dt <= 0.0 {
+            return;
+        }
+        let target = if self.walk_on > 0.0 {
+            self.walk_on -= dt;
+            1.0
+        } else {
+            match self.free_way(t, robot, manners.reach + robot_radius, manners.look) {
+                Some(free) => ((free - manners.stop) / (manners.look - manners.stop)).clamp(0.0, 1.0),
+                None => 1.0,
+            }
+        };
+        let (down, up) = (manners.decel * dt / self.speed, manners.accel * dt / self.speed);
+        self.pace = target.clamp(self.pace - down, self.pace + up).clamp(0.0, 1.0);
+        self.lag += (1.0 - self.pace) * dt;
+        self.waited = if self.pace < 0.05 { self.waited + dt } else { 0.0 };
+        if self.waited > PATIENCE {
+            self.waited = 0.0;
+            self.walk_on = WALK_ON;
+        }
+    }
+
+    /// Seconds between a robot's move and this mover's reaction to it.
+    pub fn reaction(&self) -> f64 {
+        self.manners().reaction
+    }
+
+    fn manners(&self) -> Manners {
+        match self.spec.kind {
+            MoverKind::Person => PERSON_MANNERS,
+            MoverKind::Cart => CART_MANNERS,
+        }
+    }
+
+    /// Distance (m) along the mover's way, within `look`, to where its centre would come closer
+    /// than `clearance` to `robot`; `None` when the robot is not in its way (or behind it).
+    fn free_way(&self, t: f64, robot: Point2<f64>, clearance: f64, look: f64) -> Option<f64> {
+        const STEP: f64 = 0.1;
+        let now = self.schedule(t);
+        let here = self.center(now);
+        let dt = STEP / self.speed;
+        let mut walked = 0.0;
+        let mut previous = here;
+        let mut k = 1;
+        while walked < look {
+            let ahead = self.center(now + k as f64 * dt);
+            walked += (ahead - previous).norm();
+            previous = ahead;
+            k += 1;
+            // A robot it is already leaving behind is not in its way.
+            let dist = (ahead - robot).norm();
+            if dist < clearance && dist < (here - robot).norm() {
+                return Some(walked);
+            }
+            if k > 200 {
+                break;
+            }
+        }
+        None
     }
 
     /// Distance walked by time `t`, with the slow speed changes of a real walker integrated.
@@ -137,16 +250,22 @@ impl Mover {
         p + normal * offset
     }
 
-    /// Velocity at time `t` (central difference of the centre's motion).
+    /// Velocity at time `t`, with the pace at which it gives way.
     pub fn velocity(&self, t: f64) -> Vector2<f64> {
+        self.pace * self.scheduled_velocity(self.schedule(t))
+    }
+
+    /// Velocity at schedule time `t` (central difference of the centre's motion).
+    fn scheduled_velocity(&self, t: f64) -> Vector2<f64> {
         const H: f64 = 1e-3;
         (self.center(t + H) - self.center(t - H)) / (2.0 * H)
     }
 
     /// Pose at time `t`: the centre, facing where it moves (or along the path when still).
     pub fn pose(&self, t: f64) -> Pose2 {
+        let t = self.schedule(t);
         let c = self.center(t);
-        let v = self.velocity(t);
+        let v = self.scheduled_velocity(t);
         let theta = if v.norm() > 1e-6 {
             v.y.atan2(v.x)
         } else {
@@ -190,7 +309,7 @@ impl Mover {
         }
         let stride = (0.9 + 0.3 * v).clamp(0.8, 1.5);
         let amplitude = 0.9 * stride / std::f64::consts::TAU;
-        amplitude * (std::f64::consts::TAU * self.distance(t) / stride + self.gait_phase).sin()
+        amplitude * (std::f64::consts::TAU * self.distance(self.schedule(t)) / stride + self.gait_phase).sin()
     }
 }
 

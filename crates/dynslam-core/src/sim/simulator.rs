@@ -1,5 +1,7 @@
 //! The simulator: scans of a scenario with the ground truth of every beam.
 
+use std::collections::VecDeque;
+
 use nalgebra::{Isometry2, Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -77,7 +79,14 @@ pub struct Simulator {
     next_index: usize,
     rng: ChaCha8Rng,
     noise: Normal<f64>,
+    /// The robot's radius when the movers give way to it (see [`Simulator::set_give_way`]).
+    give_way: Option<f64>,
+    /// Recent (time, position) of the commanded robot, for the movers' reaction delay.
+    robot_history: VecDeque<(f64, Point2<f64>)>,
 }
+
+/// Seconds of the robot's positions kept for the movers' reaction delays.
+const ROBOT_HISTORY: f64 = 2.0;
 
 impl Simulator {
     /// A simulator for a validated scenario and a seed.
@@ -130,6 +139,8 @@ impl Simulator {
             rng,
             noise,
             spec,
+            give_way: None,
+            robot_history: VecDeque::new(),
         })
     }
 
@@ -217,7 +228,45 @@ impl Simulator {
         let stamp = index as f64 * self.interval;
         let pose = self.sensor_pose_at(stamp);
         self.next_index += 1;
+        self.give_way_to(stamp, pose.position());
         self.scan_at(index, stamp, pose)
+    }
+
+    /// Makes the movers give way to a commanded robot of `robot_radius` (m), as people and
+    /// drivers in a hall do: each sees the robot after its reaction time, slows down and stands
+    /// short of it where it is in its way, and walks on when the way is clear or its patience is
+    /// over. `None` (the default) keeps them oblivious: they walk their schedule through the
+    /// robot, the worst case. A scripted sensor is never given way to.
+    pub fn set_give_way(&mut self, robot_radius: Option<f64>) -> Result<()> {
+        if let Some(r) = robot_radius {
+            if !(r.is_finite() && (0.0..=5.0).contains(&r)) {
+                return Err(CoreError::OutOfRange { field: "robot_radius".into(), value: r, expected: "0..=5 m".into() });
+            }
+        }
+        self.give_way = robot_radius;
+        Ok(())
+    }
+
+    fn give_way_to(&mut self, stamp: f64, robot: Point2<f64>) {
+        let Some(radius) = self.give_way else { return };
+        if !matches!(self.sensor, SensorMotion::Held(_)) {
+            return;
+        }
+        self.robot_history.push_back((stamp, robot));
+        while self.robot_history.front().is_some_and(|(t, _)| *t < stamp - ROBOT_HISTORY) {
+            self.robot_history.pop_front();
+        }
+        for m in &mut self.movers {
+            let seen_at = stamp - m.reaction();
+            let seen = self
+                .robot_history
+                .iter()
+                .rev()
+                .find(|(t, _)| *t <= seen_at + 1e-9)
+                .or(self.robot_history.front())
+                .map_or(robot, |(_, p)| *p);
+            m.give_way(stamp, self.interval, seen, radius);
+        }
     }
 
     /// The bounding box (min, max corners) of the static world, or `None` for an empty world.
@@ -376,6 +425,48 @@ mod tests {
         assert!(sim.static_clearance(Point2::new(0.0, 0.0), 0, 3, 1.0).is_err());
         assert!(sim.static_clearance(Point2::new(f64::NAN, 0.0), 3, 3, 1.0).is_err());
         assert!(sim.static_clearance(Point2::new(0.0, 0.0), 3, 3, -1.0).is_err());
+    }
+
+    /// A walker along y = 0 from x = -4 towards x = 4, and a robot held at `robot`.
+    fn walker_towards(robot: [f64; 2], give_way: bool) -> (Simulator, f64) {
+        let extra = "[[movers]]\nkind = \"person\"\npath = [[-4.0, 0.0], [4.0, 0.0]]\nspeed = 1.2\njitter = 0.0\n";
+        let mut spec = room(extra);
+        spec.scans = 10_000;
+        let mut sim = Simulator::new(spec, 3).expect("sim");
+        sim.set_pose(Pose2::new(robot[0], robot[1], 0.0)).expect("pose");
+        sim.set_give_way(give_way.then_some(0.3)).expect("radius");
+        let mut closest = f64::INFINITY;
+        for _ in 0..100 {
+            let scan = sim.step();
+            closest = closest.min((scan.movers[0].pose.position() - Point2::new(robot[0], robot[1])).norm());
+        }
+        (sim, closest)
+    }
+
+    #[test]
+    fn movers_stand_short_of_a_robot_in_their_way_and_walk_on_after_their_patience() {
+        let (mut sim, closest) = walker_towards([1.0, 0.1], true);
+        // It stands about 0.3 m short of where it would touch (0.25 + 0.3 + 0.15 m).
+        assert!(closest > 0.25 + 0.3 + 0.1, "{closest}");
+        let standing = sim.step().movers[0].clone();
+        assert!(standing.velocity.norm() < 0.05, "{:?}", standing.velocity);
+        // After its patience it walks on, through the robot that never moved.
+        let walked_on = (0..100).map(|_| sim.step()).any(|s| s.movers[0].pose.x > 1.0);
+        assert!(walked_on);
+        // Oblivious, it walks through; beside its way, it passes without slowing.
+        let (_, oblivious) = walker_towards([1.0, 0.1], false);
+        assert!(oblivious < 0.15, "{oblivious}");
+        let (mut aside, _) = walker_towards([1.0, 1.5], true);
+        assert!(aside.step().movers[0].pose.x > 3.0);
+    }
+
+    #[test]
+    fn movers_go_on_once_the_robot_leaves_their_way() {
+        let (mut sim, _) = walker_towards([1.0, 0.0], true);
+        sim.set_pose(Pose2::new(1.0, 2.0, 0.0)).expect("pose");
+        let scans: Vec<SimScan> = (0..20).map(|_| sim.step()).collect();
+        assert!(scans[19].movers[0].velocity.x > 0.9, "{:?}", scans[19].movers[0].velocity);
+        assert!(sim.set_give_way(Some(f64::NAN)).is_err());
     }
 
     #[test]
