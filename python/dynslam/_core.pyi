@@ -132,6 +132,8 @@ class OccupancyGrid:
         max_free_range: float = 5.0,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
+        small_obstacle_size: float = 0.0,
+        small_obstacle_berth: float = 0.0,
     ) -> None: ...
     def integrate(
         self,
@@ -207,7 +209,8 @@ def default_slam_config() -> str:
 class NavMap:
     """The navigation cost map: inflated obstacles, unknown space per policy, dynamic objects;
     plans with A* (8-connected, octile, no corner cutting). ``unknown`` is "free", "lethal" or
-    a cost in [0, 1] (default 0.5)."""
+    a cost in [0, 1] (default 0.5). Blobs of occupied cells at most ``small_obstacle_size`` m
+    across (a person standing) are kept ``small_obstacle_berth`` m further off (default: none)."""
 
     def __init__(
         self,
@@ -220,6 +223,8 @@ class NavMap:
         unknown: str | float | None = None,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
+        small_obstacle_size: float = 0.0,
+        small_obstacle_berth: float = 0.0,
     ) -> None: ...
     @staticmethod
     def from_classes(
@@ -234,6 +239,8 @@ class NavMap:
         unknown: str | float | None = None,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
+        small_obstacle_size: float = 0.0,
+        small_obstacle_berth: float = 0.0,
     ) -> NavMap:
         """From ROS values (int8 (height, width), row 0 at the bottom): -1 unknown, 0..100 %."""
     def costs(self) -> npt.NDArray[np.float32]:

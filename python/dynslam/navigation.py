@@ -56,6 +56,11 @@ class NavigationConfig:
     robot_radius: float = 0.3
     #: Distance from obstacles out to which cells cost more (m).
     inflation_radius: float = 0.8
+    #: Blobs in the map at most this big across (m) are kept ``small_obstacle_berth`` (m)
+    #: further off: a person standing still is mapped as two legs 0.33 m across, while their
+    #: body reaches 0.25 m from their centre; a pillar of 0.6 m is not small.
+    small_obstacle_size: float = 0.45
+    small_obstacle_berth: float = 0.2
     #: Cruising speed (m/s) on a path, and acceleration (m/s²) of the platform.
     max_speed: float = 0.6
     max_accel: float = 1.0
@@ -233,6 +238,8 @@ class Navigator:
             robot_radius=cfg.robot_radius,
             inflation_radius=cfg.inflation_radius,
             unknown=cfg.unknown_cost,
+            small_obstacle_size=cfg.small_obstacle_size,
+            small_obstacle_berth=cfg.small_obstacle_berth,
         )
         self._static_lethal = np.ascontiguousarray(self._map.lethal(), dtype=np.uint8)
         self._frontier_cells = None

@@ -66,6 +66,8 @@ fn nav_config(
     unknown: &Bound<'_, PyAny>,
     occupied_threshold: f64,
     free_threshold: f64,
+    small_obstacle_size: f64,
+    small_obstacle_berth: f64,
 ) -> PyResult<NavConfig> {
     let c = NavConfig {
         robot_radius,
@@ -75,6 +77,8 @@ fn nav_config(
         unknown: unknown_policy(unknown)?,
         occupied_threshold,
         free_threshold,
+        small_obstacle_size,
+        small_obstacle_berth,
     };
     c.validate().map_err(to_py_err)?;
     Ok(c)
@@ -119,6 +123,8 @@ impl PyNavMap {
         unknown = None,
         occupied_threshold = 0.65,
         free_threshold = 0.35,
+        small_obstacle_size = 0.0,
+        small_obstacle_berth = 0.0,
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -131,11 +137,23 @@ impl PyNavMap {
         unknown: Option<&Bound<'_, PyAny>>,
         occupied_threshold: f64,
         free_threshold: f64,
+        small_obstacle_size: f64,
+        small_obstacle_berth: f64,
     ) -> PyResult<Self> {
         let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
         let unknown = unknown.unwrap_or(&default_unknown);
         let config =
-            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold)?;
+            nav_config(
+                robot_radius,
+                inflation_radius,
+                cost_decay,
+                cost_scale,
+                unknown,
+                occupied_threshold,
+                free_threshold,
+                small_obstacle_size,
+                small_obstacle_berth,
+            )?;
         let not_grid = |_| DynslamError::new_err("grid must be an OccupancyGrid (classify(), resolution, origin)");
         let values: PyReadonlyArray2<'_, i8> = grid.call_method0("classify").map_err(not_grid)?.extract().map_err(not_grid)?;
         let resolution: f64 = grid.getattr("resolution").map_err(not_grid)?.extract().map_err(not_grid)?;
@@ -158,6 +176,8 @@ impl PyNavMap {
         unknown = None,
         occupied_threshold = 0.65,
         free_threshold = 0.35,
+        small_obstacle_size = 0.0,
+        small_obstacle_berth = 0.0,
     ))]
     #[allow(clippy::too_many_arguments)]
     fn from_classes(
@@ -172,11 +192,23 @@ impl PyNavMap {
         unknown: Option<&Bound<'_, PyAny>>,
         occupied_threshold: f64,
         free_threshold: f64,
+        small_obstacle_size: f64,
+        small_obstacle_berth: f64,
     ) -> PyResult<Self> {
         let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
         let unknown = unknown.unwrap_or(&default_unknown);
         let config =
-            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold)?;
+            nav_config(
+                robot_radius,
+                inflation_radius,
+                cost_decay,
+                cost_scale,
+                unknown,
+                occupied_threshold,
+                free_threshold,
+                small_obstacle_size,
+                small_obstacle_berth,
+            )?;
         build(py, &values, resolution, xy("origin", &origin)?, config)
     }
 
@@ -215,6 +247,8 @@ impl PyNavMap {
         }
         d.set_item("occupied_threshold", c.occupied_threshold)?;
         d.set_item("free_threshold", c.free_threshold)?;
+        d.set_item("small_obstacle_size", c.small_obstacle_size)?;
+        d.set_item("small_obstacle_berth", c.small_obstacle_berth)?;
         Ok(d)
     }
 

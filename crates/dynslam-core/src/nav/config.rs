@@ -69,11 +69,15 @@ pub const DEFAULT_UNKNOWN_COST: f64 = 0.5;
 /// - `robot_radius < d <= inflation_radius`: `c = exp(−cost_decay · (d − robot_radius))`;
 /// - farther: `c = 0`, or the unknown cost for unknown cells under [`UnknownPolicy::Cost`].
 ///
+/// A *small obstacle* (a blob of occupied cells at most `small_obstacle_size` across, such as a
+/// person standing, whose two legs are all the lidar sees of them) is measured as if it were
+/// `small_obstacle_berth` nearer: the robot keeps that much more room from it.
+///
 /// # Defaults
 /// `robot_radius` 0.3 m, `inflation_radius` 0.8 m, `cost_decay` 5 /m (the cost falls to 0.08
 /// at the inflation radius), `cost_scale` 5, `unknown` [`UnknownPolicy::Cost`]`(0.5)`,
 /// `occupied_threshold` 0.65 and `free_threshold` 0.35 (those of
-/// [`GridConfig`](crate::grid::GridConfig)).
+/// [`GridConfig`](crate::grid::GridConfig)), no small-obstacle berth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NavConfig {
     /// Radius of the robot (m); obstacles are grown by it into lethal space.
@@ -93,6 +97,11 @@ pub struct NavConfig {
     /// A raw value `v` in `0..=100` is free when `v / 100 < free_threshold`; values in between
     /// and `-1` are unknown.
     pub free_threshold: f64,
+    /// Largest extent (m, along x and along y) of a blob of occupied cells given the extra
+    /// berth; 0: none.
+    pub small_obstacle_size: f64,
+    /// Extra distance (m) kept from small obstacles.
+    pub small_obstacle_berth: f64,
 }
 
 impl Default for NavConfig {
@@ -105,6 +114,8 @@ impl Default for NavConfig {
             unknown: UnknownPolicy::Cost(DEFAULT_UNKNOWN_COST),
             occupied_threshold: 0.65,
             free_threshold: 0.35,
+            small_obstacle_size: 0.0,
+            small_obstacle_berth: 0.0,
         }
     }
 }
@@ -140,6 +151,14 @@ impl NavConfig {
             return Err(out_of_range("nav.cost_scale", self.cost_scale, "at most 1e6"));
         }
         self.unknown.validate("nav.unknown")?;
+        for (field, value) in
+            [("nav.small_obstacle_size", self.small_obstacle_size), ("nav.small_obstacle_berth", self.small_obstacle_berth)]
+        {
+            finite_at_least(field, value, 0.0, "a distance >= 0 m")?;
+            if value > 10.0 {
+                return Err(out_of_range(field, value, "at most 10 m"));
+            }
+        }
         if !(self.free_threshold > 0.0 && self.free_threshold <= 1.0) {
             return Err(out_of_range("nav.free_threshold", self.free_threshold, "in (0, 1]"));
         }
@@ -200,6 +219,9 @@ mod tests {
             (NavConfig { unknown: UnknownPolicy::Cost(f64::NAN), ..d }, "nav.unknown"),
             (NavConfig { free_threshold: 0.0, ..d }, "nav.free_threshold"),
             (NavConfig { occupied_threshold: 0.1, ..d }, "nav.occupied_threshold"),
+            (NavConfig { small_obstacle_size: f64::NAN, ..d }, "nav.small_obstacle_size"),
+            (NavConfig { small_obstacle_berth: -0.2, ..d }, "nav.small_obstacle_berth"),
+            (NavConfig { small_obstacle_berth: 1e9, ..d }, "nav.small_obstacle_berth"),
         ] {
             let err = cfg.validate().expect_err("invalid");
             assert!(err.to_string().contains(field), "{err}");

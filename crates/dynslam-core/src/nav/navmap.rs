@@ -131,13 +131,27 @@ impl NavMap {
             UnknownPolicy::Cost(c) => c as f32,
             _ => 0.0,
         };
+        let small = small_blobs(&classes, width, height, config.small_obstacle_size / resolution);
+        // Distance to the nearest small obstacle, less the berth: that is how near it counts.
+        let small_metres: Vec<f64> = if config.small_obstacle_berth > 0.0 && small.iter().any(|&b| b) {
+            squared_distance_transform(&small, width, height)
+                .into_iter()
+                .map(|s| s.sqrt() * resolution - config.small_obstacle_berth)
+                .collect()
+        } else {
+            Vec::new()
+        };
         let static_cost: Vec<f32> = metres
             .iter()
+            .enumerate()
             .zip(&classes)
-            .map(|(&d, &c)| match config.inflation_cost(d) {
-                None => f32::INFINITY,
-                Some(k) if c == UNKNOWN => k.max(unknown_cost),
-                Some(k) => k,
+            .map(|((i, &d), &c)| {
+                let d = small_metres.get(i).map_or(d, |&s| d.min(s));
+                match config.inflation_cost(d) {
+                    None => f32::INFINITY,
+                    Some(k) if c == UNKNOWN => k.max(unknown_cost),
+                    Some(k) => k,
+                }
             })
             .collect();
         let weight = static_cost.iter().map(|&c| if c.is_finite() { config.weight(c) } else { f32::INFINITY }).collect();
@@ -363,6 +377,47 @@ impl GridCosts for NavMap {
     }
 }
 
+/// Occupied cells in 8-connected blobs whose bounding box is at most `max_cells` cells along x
+/// and along y (none when `max_cells` < 1).
+fn small_blobs(classes: &[i8], width: usize, height: usize, max_cells: f64) -> Vec<bool> {
+    let mut small = vec![false; classes.len()];
+    if max_cells.is_nan() || max_cells < 1.0 {
+        return small;
+    }
+    let mut seen = vec![false; classes.len()];
+    let mut blob = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..classes.len() {
+        if seen[start] || classes[start] != OCCUPIED {
+            continue;
+        }
+        seen[start] = true;
+        stack.push(start);
+        blob.clear();
+        let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0, usize::MAX, 0);
+        while let Some(i) = stack.pop() {
+            blob.push(i);
+            let (x, y) = (i % width, i / width);
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+            for ny in y.saturating_sub(1)..=(y + 1).min(height - 1) {
+                for nx in x.saturating_sub(1)..=(x + 1).min(width - 1) {
+                    let j = ny * width + nx;
+                    if !seen[j] && classes[j] == OCCUPIED {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        if ((x1 - x0 + 1) as f64) <= max_cells && ((y1 - y0 + 1) as f64) <= max_cells {
+            for &i in &blob {
+                small[i] = true;
+            }
+        }
+    }
+    small
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -408,6 +463,37 @@ pub(crate) mod tests {
         assert!(!m.is_free(Point2::new(0.0, 0.0)).expect("finite"));
         assert!(!m.is_free(Point2::new(50.0, 0.0)).expect("finite"), "off the map");
         assert!(m.is_free(Point2::new(f64::NAN, 0.0)).is_err());
+    }
+
+    #[test]
+    fn small_obstacles_get_the_extra_berth_and_walls_do_not() {
+        // A wall along the bottom and a 0.2 m blob (a person's legs) above it.
+        let rows = [
+            "..............................",
+            "..............................",
+            "..............................",
+            "..............................",
+            "..............##..............",
+            "..............##..............",
+            "..............................",
+            "..............................",
+            "..............................",
+            "..............................",
+            "##############################",
+        ];
+        let cfg = NavConfig { robot_radius: 0.3, inflation_radius: 0.8, ..NavConfig::default() };
+        let plain = map_from(&rows, cfg);
+        let bertha = map_from(&rows, NavConfig { small_obstacle_size: 0.45, small_obstacle_berth: 0.2, ..cfg });
+        // 0.4 m above the blob: clear plainly, lethal with the berth (0.4 <= 0.3 + 0.2).
+        assert!(!plain.is_lethal_cell(14, 10) && bertha.is_lethal_cell(14, 10));
+        // 0.4 m above the wall and far from the blob: the same cost.
+        let wall_side = 4 * 30 + 2;
+        assert_eq!(plain.costs()[wall_side], bertha.costs()[wall_side]);
+        // Costs farther out grow too: the blob counts 0.2 m nearer.
+        assert!(bertha.costs()[10 * 30 + 20] > plain.costs()[10 * 30 + 20]);
+        // A blob wider than the size is a wall: no berth.
+        let wide = map_from(&rows, NavConfig { small_obstacle_size: 0.15, small_obstacle_berth: 0.2, ..cfg });
+        assert_eq!(wide.costs(), plain.costs());
     }
 
     #[test]
