@@ -72,6 +72,19 @@ def test_costs_inflate_obstacles() -> None:
     assert m.config()["robot_radius"] == 0.1
 
 
+def test_small_obstacles_such_as_a_standing_persons_legs_get_an_extra_berth() -> None:
+    # Two legs (0.1 m cells) 0.2 m apart in the middle of a room, and a wall along the bottom.
+    cells = np.zeros((20, 20), dtype=np.int8)
+    cells[0, :] = 100
+    cells[10, 9] = cells[10, 11] = 100
+    plain = _core.NavMap.from_classes(cells, 0.1, [0.0, 0.0])
+    roomy = _core.NavMap.from_classes(cells, 0.1, [0.0, 0.0], small_obstacle_size=0.45, small_obstacle_berth=0.2)
+    # 0.4 m beside a leg: clear of a 0.3 m robot, but not with the berth; beside the wall, the same.
+    assert not plain.lethal()[10, 15] and roomy.lethal()[10, 15]
+    assert plain.costs()[4, 1] == roomy.costs()[4, 1]
+    assert roomy.config()["small_obstacle_berth"] == 0.2
+
+
 def test_unknown_policy() -> None:
     rows = ["..???..", "..???..", "..???.."]
     free = navmap(rows, unknown="free")
@@ -237,6 +250,7 @@ def test_astar_grid_and_bench_grids() -> None:
         (lambda: _core.astar_grid(np.zeros((3, 3), np.uint8), (0, 0), (0, 7)), "goal.iy"),
         (lambda: _core.bench_grid("spiral", 64, 0), "spiral"),
         (lambda: _core.bench_grid("open", 8, 0), "size"),
+        (lambda: navmap(WALL, small_obstacle_berth=float("nan")), "small_obstacle_berth"),
     ],
 )
 def test_bad_inputs_raise_naming_the_field(call, field: str) -> None:  # noqa: ANN001
