@@ -341,6 +341,7 @@ def choose_velocity(
     flow_max_turn: float = 3.0,
     braking: bool = True,
     commit_weight: float = 1.0,
+    stop_at_walls: bool = True,
 ) -> tuple[float, float, float, bool]:
     """A safe velocity near ``wanted`` against movers (M, 6: x, y, vx, vy, radius, half_length) and lethal
     cells; returns (vx, vy, clearance, evasive)."""

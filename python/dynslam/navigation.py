@@ -124,6 +124,9 @@ class NavigationConfig:
     #: against 12 in 40 explore runs); the live loop, whose radio passes a velocity about every
     #: half second, sets 1.0 in its ``LiveConfig.navigation`` default.
     avoid_commit_weight: float = 0.0
+    #: Whether the velocity check foresees a mover heading for a wall stopping there rather
+    #: than walking through it.
+    avoid_stop_at_walls: bool = True
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1
     #: Extra berth (m per m/s of a mover's speed) its footprint gets in the navigation map: a
@@ -551,6 +554,7 @@ class Navigator:
             braking=cfg.avoid_braking,
             flow_weight=cfg.avoid_flow_weight,
             commit_weight=cfg.avoid_commit_weight,
+            stop_at_walls=cfg.avoid_stop_at_walls,
         )
         self._last_evasive = (vx, vy) if evasive else None
         return NavStep((vx, vy), self._path, replan, stopped, evasive)

@@ -101,14 +101,18 @@ impl Forecast {
         movers: &[MovingObstacle],
         steps: usize,
         flow: Option<&FlowMap>,
+        lethal: Option<&LethalCells<'_>>,
         config: &AvoidConfig,
     ) -> Self {
         let placements = movers
             .iter()
             .map(|m| {
-                let straight = (0..=steps)
+                let mut straight: Vec<Placement> = (0..=steps)
                     .map(|k| m.predicted(k as f64 * config.step))
                     .collect();
+                if let Some(lethal) = lethal.filter(|_| config.stop_at_walls) {
+                    stop_at_walls(&mut straight, lethal);
+                }
                 let mut hypotheses = vec![(1.0, straight)];
                 if m.velocity.norm() < HEADING_SPEED {
                     return hypotheses;
@@ -136,6 +140,24 @@ impl Forecast {
             })
             .collect();
         Self { steps, placements }
+    }
+}
+
+/// Holds a straight-on prediction where it would first walk from free space into a wall (a
+/// lethal cell): people and carts do not walk through walls, they stop or turn, and a robot
+/// that steps aside from a walker heading for the end wall of a dead end may step into the
+/// walker's turn. A mover that starts in a lethal cell (walking along a wall closer than the
+/// robot's radius) is not held by it.
+fn stop_at_walls(placements: &mut [Placement], lethal: &LethalCells<'_>) {
+    let Some(first) = placements.first() else { return };
+    if lethal.lethal(first.centre) {
+        return;
+    }
+    if let Some(k) = placements.iter().position(|p| lethal.lethal(p.centre)) {
+        let held = placements[k - 1];
+        for p in &mut placements[k..] {
+            *p = held;
+        }
     }
 }
 
@@ -230,6 +252,9 @@ pub struct AvoidConfig {
     /// squared) in a candidate's cost. Default 1.0: as much as deviating from the wanted
     /// velocity, so that the robot commits to a side.
     pub commit_weight: f64,
+    /// Whether a straight-on prediction stops where it would walk from free space into a
+    /// lethal cell (see `stop_at_walls`). Default true.
+    pub stop_at_walls: bool,
 }
 
 impl Default for AvoidConfig {
@@ -248,6 +273,7 @@ impl Default for AvoidConfig {
             flow_max_turn: 3.0,
             braking: true,
             commit_weight: 1.0,
+            stop_at_walls: true,
         }
     }
 }
@@ -379,7 +405,7 @@ pub fn choose_velocity(
     }
     let wanted = clamp_norm(wanted, config.max_speed);
     let steps = (config.horizon / config.step).ceil().max(1.0) as usize;
-    let forecast = Forecast::new(movers, steps, flow, config);
+    let forecast = Forecast::new(movers, steps, flow, lethal, config);
     let first = rollout(
         position,
         current,
@@ -458,7 +484,8 @@ pub fn choose_velocity(
     };
     consider(wanted, first);
     consider(Vector2::zeros(), evade(Vector2::zeros()));
-    if let Some(p) = previous.map(|p| clamp_norm(p, config.max_speed)) {
+    // The previous step aside is a candidate of its own only where committing to it counts.
+    if let Some(p) = previous.filter(|_| config.commit_weight > 0.0).map(|p| clamp_norm(p, config.max_speed)) {
         consider(p, evade(p));
     }
     for k in 0..config.directions {
@@ -657,6 +684,38 @@ mod tests {
         let choice = standing(Point2::origin(), &movers, Some(&lethal), None, &c)
         .expect("ok");
         assert!(choice.velocity.y < 0.0, "{choice:?}");
+    }
+
+    #[test]
+    fn a_walker_heading_for_a_wall_is_not_foreseen_through_it() {
+        let c = AvoidConfig::default();
+        // A shelf of lethal cells over x 0..1, y -1..1 (0.1 m cells from (-5, -5)); the robot
+        // stands behind it at (1.8, 0), and a walker heads for its other side at 1.2 m/s.
+        let cells: Vec<u8> = (0..100 * 100)
+            .map(|i| {
+                let (x, y) = ((i % 100) as f64 * 0.1 - 5.0, (i / 100) as f64 * 0.1 - 5.0);
+                u8::from((0.0..1.0).contains(&x) && (-1.0..1.0).contains(&y))
+            })
+            .collect();
+        let lethal = LethalCells {
+            cells: &cells,
+            width: 100,
+            height: 100,
+            origin: Point2::new(-5.0, -5.0),
+            resolution: 0.1,
+        };
+        let movers = [walker(-2.0, 0.0, 1.2, 0.0)];
+        let at = Point2::new(1.8, 0.0);
+        // Foreseen through the shelf it would reach the robot in 3 s; it stops at the shelf.
+        let choice = standing(at, &movers, Some(&lethal), None, &c).expect("ok");
+        assert!(!choice.evasive, "{choice:?}");
+        assert!(choice.clearance > 0.5, "{choice:?}");
+        // Without the map the same walker is foreseen walking on, and the robot steps aside.
+        assert!(standing(at, &movers, None, None, &c).expect("ok").evasive);
+        // A walker seen in lethal cells (along a wall, closer than the robot fits) walks on.
+        let along = [walker(0.5, -0.5, 0.0, 1.2)];
+        let beside = standing(Point2::new(0.5, 1.6), &along, Some(&lethal), None, &c).expect("ok");
+        assert!(beside.evasive, "{beside:?}");
     }
 
     #[test]

@@ -17,7 +17,7 @@ use crate::{to_py_err, DynslamError};
 #[pyfunction]
 #[pyo3(signature = (position, current, wanted, movers, previous = None, lethal = None, origin = (0.0, 0.0), resolution = 0.05, flow = None,
     robot_radius = 0.3, margin = 0.25, horizon = 3.0, static_horizon = 0.6, evade_static_horizon = 1.5, step = 0.1, max_speed = 0.6, max_accel = 0.8, directions = 16,
-    flow_weight = 1.0, flow_max_turn = 3.0, braking = true, commit_weight = 1.0))]
+    flow_weight = 1.0, flow_max_turn = 3.0, braking = true, commit_weight = 1.0, stop_at_walls = true))]
 #[allow(clippy::too_many_arguments)]
 fn choose_velocity(
     py: Python<'_>,
@@ -43,6 +43,7 @@ fn choose_velocity(
     flow_max_turn: f64,
     braking: bool,
     commit_weight: f64,
+    stop_at_walls: bool,
 ) -> PyResult<(f64, f64, f64, bool)> {
     let shape = movers.shape();
     if shape[1] != 6 {
@@ -85,6 +86,7 @@ fn choose_velocity(
         flow_max_turn,
         braking,
         commit_weight,
+        stop_at_walls,
     };
     let flow_map: Option<&dynslam_core::nav::FlowMap> = flow.as_deref().map(|f| &f.flow);
     let choice = py
