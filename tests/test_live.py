@@ -263,15 +263,18 @@ def test_commander_schedules_paths_stops_and_rate_limited_velocities() -> None:
     c.update(_step(bent, velocity=(0.5, 0.0), evasive=True), pose, 4.0)
     kind, (vx, vy, om) = link.sent[-1]
     assert kind == "velocity" and abs(vx) < 1e-9 and abs(vy + 0.5) < 1e-9 and om == 0.0
+    assert c.executing_velocity() == (0.5, 0.0)
     c.update(_step(bent, velocity=(0.0, 0.5), evasive=True), pose, 4.3)  # too soon
     c.update(_step(bent, velocity=(0.55, 0.0), evasive=True), pose, 5.0)  # too small a change
     assert len(link.sent) == 4
+    # The navigator commits to what the robot executes, not to what it chose since.
+    assert c.executing_velocity() == (0.5, 0.0)
     c.update(_step(bent, velocity=(0.0, 0.5), evasive=True), pose, 5.1)
     assert len(link.sent) == 5 and link.sent[-1][0] == "velocity"
     c.update(_step(bent), pose, 5.5)  # back to the path: waits for the interval
     assert len(link.sent) == 5
     c.update(_step(bent), pose, 5.9)
-    assert link.sent[-1][0] == "path"
+    assert link.sent[-1][0] == "path" and c.executing_velocity() is None
     # A failed command or a watchdog stop makes the path go out again.
     link.stats.watchdog_stops_seen = 1
     c.update(_step(bent), pose, 7.0)

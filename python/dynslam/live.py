@@ -325,6 +325,8 @@ class _Commander:
         self.sent_truncated = False
         self.last_send = -math.inf  # last non-stop command
         self.last_velocity: tuple[float, float] | None = None
+        #: The same velocity in the world frame, as the navigator chose it.
+        self.last_velocity_world: tuple[float, float] | None = None
         self.pending: list[Any] = []
         self.paths_sent = self.path_frames = self.paths_kept = 0
         self.velocities_sent = self.stops_sent = 0
@@ -350,6 +352,12 @@ class _Commander:
 
     def _busy(self) -> bool:
         return any(not p.done for p in self.pending)
+
+    def executing_velocity(self) -> tuple[float, float] | None:
+        """The world-frame evasive velocity the robot was last sent, while it should be
+        executing one; None otherwise."""
+        with self.lock:
+            return self.last_velocity_world if self.state == "velocity" else None
 
     def halt(self, why: str) -> bool:
         """Sends a stop unless the robot is known to stand; True if one was sent."""
@@ -409,6 +417,7 @@ class _Commander:
         log.debug("evasive velocity (%.2f, %.2f) body at (%.2f, %.2f)", body[0], body[1], pose[0], pose[1])
         self.last_send = now
         self.last_velocity = body
+        self.last_velocity_world = (vx, vy)
         self.state = "velocity"
         self.sent_path = None
         if p is not None:
@@ -672,6 +681,9 @@ def run_live(
                 log.info("goal reached at %.1f s", goal_time)
             if goal_time is None and not navigator.finished:
                 commander.update(step, pose, mono)
+                # Commit to the step aside the robot was sent, not the one chosen this cycle:
+                # the radio passes about one velocity every half second.
+                navigator.executing_evasive = commander.executing_velocity()
             elapsed_ms = (time.perf_counter() - t0) * 1000.0
             cycle_ms.append(elapsed_ms)
 

@@ -203,7 +203,10 @@ class Navigator:
         #: Where and which way tracked objects have been seen moving (see ``flow_resolution``).
         self.flow = _core.FlowMap(self.config.flow_resolution, self.config.flow_min_seconds)
         self._last_stamp: float | None = None
-        self._last_evasive: tuple[float, float] | None = None
+        #: The step aside (world-frame velocity) the robot executes, which the velocity check
+        #: commits to: the last one chosen, unless the caller knows better (the live loop sets
+        #: the last one it got through the radio).
+        self.executing_evasive: tuple[float, float] | None = None
 
     # --- the map ---------------------------------------------------------------------------
 
@@ -540,7 +543,7 @@ class Navigator:
             current,
             wanted,
             movers,
-            self._last_evasive,
+            self.executing_evasive,
             self._static_lethal,
             self._map.origin,
             self._map.resolution,
@@ -556,5 +559,5 @@ class Navigator:
             commit_weight=cfg.avoid_commit_weight,
             stop_at_walls=cfg.avoid_stop_at_walls,
         )
-        self._last_evasive = (vx, vy) if evasive else None
+        self.executing_evasive = (vx, vy) if evasive else None
         return NavStep((vx, vy), self._path, replan, stopped, evasive)
