@@ -123,7 +123,8 @@ def test_stop_event_mid_run_stops_the_robot_before_returning(key_file: Path) -> 
 
 def test_ctrl_c_mid_run_stops_the_robot_first(key_file: Path) -> None:
     def during(robot: SimulatedRobot) -> None:
-        if wait_moving(robot, after=1.0):
+        # Any guarded driving will do; two fresh-clone CI runs never saw 0.3 m/s within 15 s.
+        if wait_moving(robot, speed=0.1, timeout=25.0, after=1.0):
             os.kill(os.getpid(), signal.SIGINT)
 
     r = run_e2e(WORLD, GOAL, key_file, channel="t-sigint", watchdog_s=2.0, max_time=30.0, people=SHUTDOWN_PEOPLE, during=during, **QUIET)
