@@ -27,9 +27,6 @@ from dynslam.sim_robot import SimulatedRobot, run_e2e
 from dynslam.slam import Slam
 
 WORLD = Path(__file__).parent / "data" / "e2e-room.toml"
-# The shutdown tests need a robot that is driving when they act; people who give way can hold it
-# waiting (one CI run: it never reached 0.3 m/s within 15 s), so those tests keep oblivious ones.
-SHUTDOWN_PEOPLE = "oblivious"
 GOAL = (2.5, -0.5)
 QUIET = {"status": False, "print_summary": False}
 
@@ -109,7 +106,7 @@ def test_stop_event_mid_run_stops_the_robot_before_returning(key_file: Path) -> 
         seen["at"] = robot.pose
         stop.set()
 
-    r = run_e2e(WORLD, GOAL, key_file, channel="t-stop", watchdog_s=2.0, max_time=30.0, people=SHUTDOWN_PEOPLE, stop_event=stop,
+    r = run_e2e(WORLD, GOAL, key_file, channel="t-stop", watchdog_s=2.0, max_time=30.0, stop_event=stop,
                 during=during, **QUIET)
     s = r.live
     assert seen["moving"]
@@ -121,16 +118,19 @@ def test_stop_event_mid_run_stops_the_robot_before_returning(key_file: Path) -> 
     assert r.robot["watchdog_stops"] == 0
 
 
-# Behind the e2e marker for now: in three fresh-clone CI runs of session 4 the SIGINT did not end
-# the run (it ended at the goal), while it passes in the dev environment; see the closing note.
-@pytest.mark.e2e
 def test_ctrl_c_mid_run_stops_the_robot_first(key_file: Path) -> None:
+    # A test run started in the background (`cmd &` in a script) inherits SIGINT ignored, and
+    # Python then installs no KeyboardInterrupt handler: the signal would vanish.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+
     def during(robot: SimulatedRobot) -> None:
-        # Any guarded driving will do; two fresh-clone CI runs never saw 0.3 m/s within 15 s.
-        if wait_moving(robot, speed=0.1, timeout=25.0, after=1.0):
+        if wait_moving(robot, after=1.0):
             os.kill(os.getpid(), signal.SIGINT)
 
-    r = run_e2e(WORLD, GOAL, key_file, channel="t-sigint", watchdog_s=2.0, max_time=30.0, people=SHUTDOWN_PEOPLE, during=during, **QUIET)
+    try:
+        r = run_e2e(WORLD, GOAL, key_file, channel="t-sigint", watchdog_s=2.0, max_time=30.0, during=during, **QUIET)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     s = r.live
     assert s.reason == "interrupted" and s.stop_acked, s.format()
     assert r.robot["mode"] == "STOPPED" and r.robot["watchdog_stops"] == 0
@@ -189,7 +189,7 @@ def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> No
         notes["last_heard"] = robot.endpoint.last_heard
         stop.set()
 
-    r = run_e2e(WORLD, GOAL, key_file, channel="t-silence", watchdog_s=watchdog, max_time=30.0, people=SHUTDOWN_PEOPLE, stop_event=stop,
+    r = run_e2e(WORLD, GOAL, key_file, channel="t-silence", watchdog_s=watchdog, max_time=30.0, stop_event=stop,
                 during=during, heartbeat_s=watchdog / 3, stop_timeout=1.0, **QUIET)
     assert "silence" in notes, "the robot never drove"
     truth = r.truth
