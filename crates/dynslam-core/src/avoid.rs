@@ -625,6 +625,11 @@ mod tests {
         choose_velocity(at, Vector2::zeros(), Vector2::zeros(), None, movers, lethal, flow, config)
     }
 
+    /// 100 x 100 lethal cells of 0.1 m from (-5, -5).
+    fn grid_100(cells: &[u8]) -> LethalCells<'_> {
+        LethalCells { cells, width: 100, height: 100, origin: Point2::new(-5.0, -5.0), resolution: 0.1 }
+    }
+
     fn walker(x: f64, y: f64, vx: f64, vy: f64) -> MovingObstacle {
         MovingObstacle {
             position: Point2::new(x, y),
@@ -673,13 +678,7 @@ mod tests {
         let cells: Vec<u8> = (0..100 * 100)
             .map(|i| u8::from((i / 100) as f64 * 0.1 - 5.0 >= 0.5))
             .collect();
-        let lethal = LethalCells {
-            cells: &cells,
-            width: 100,
-            height: 100,
-            origin: Point2::new(-5.0, -5.0),
-            resolution: 0.1,
-        };
+        let lethal = grid_100(&cells);
         let movers = [walker(2.5, 0.0, -1.2, 0.0)];
         let choice = standing(Point2::origin(), &movers, Some(&lethal), None, &c)
         .expect("ok");
@@ -697,13 +696,7 @@ mod tests {
                 u8::from((0.0..1.0).contains(&x) && (-1.0..1.0).contains(&y))
             })
             .collect();
-        let lethal = LethalCells {
-            cells: &cells,
-            width: 100,
-            height: 100,
-            origin: Point2::new(-5.0, -5.0),
-            resolution: 0.1,
-        };
+        let lethal = grid_100(&cells);
         let movers = [walker(-2.0, 0.0, 1.2, 0.0)];
         let at = Point2::new(1.8, 0.0);
         // Foreseen through the shelf it would reach the robot in 3 s; it stops at the shelf.

@@ -143,17 +143,7 @@ impl PyNavMap {
         let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
         let unknown = unknown.unwrap_or(&default_unknown);
         let config =
-            nav_config(
-                robot_radius,
-                inflation_radius,
-                cost_decay,
-                cost_scale,
-                unknown,
-                occupied_threshold,
-                free_threshold,
-                small_obstacle_size,
-                small_obstacle_berth,
-            )?;
+            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
         let not_grid = |_| DynslamError::new_err("grid must be an OccupancyGrid (classify(), resolution, origin)");
         let values: PyReadonlyArray2<'_, i8> = grid.call_method0("classify").map_err(not_grid)?.extract().map_err(not_grid)?;
         let resolution: f64 = grid.getattr("resolution").map_err(not_grid)?.extract().map_err(not_grid)?;
@@ -198,17 +188,7 @@ impl PyNavMap {
         let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
         let unknown = unknown.unwrap_or(&default_unknown);
         let config =
-            nav_config(
-                robot_radius,
-                inflation_radius,
-                cost_decay,
-                cost_scale,
-                unknown,
-                occupied_threshold,
-                free_threshold,
-                small_obstacle_size,
-                small_obstacle_berth,
-            )?;
+            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
         build(py, &values, resolution, xy("origin", &origin)?, config)
     }
 
