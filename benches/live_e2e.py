@@ -52,6 +52,7 @@ def one(run: int, args: argparse.Namespace, key_file: Path) -> dict:
         "paths": s.paths_sent,
         "velocities": s.velocities_sent,
         "stops_sent": s.stops_sent,
+        "stale_stops": s.stale_stops,
         "acked": s.acked,
         "failed": s.failed,
         "retries": s.retries,
@@ -93,7 +94,7 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['run']} | {'yes' if r['reached'] else 'NO'} | {_f(r['time_s'], '{:.1f}')} | {r['collisions']} "
             f"| {r['min_gap_m']:.2f} | {r['commands']} ({r['paths']} paths, {r['velocities']} velocities, "
-            f"{r['stops_sent']} stops) / {r['acked']} / {r['failed']} | {r['retries']} "
+            f"{r['stops_sent']} stops, {r['stale_stops']} stale) / {r['acked']} / {r['failed']} | {r['retries']} "
             f"| {_f(r['latency_median_ms'])} / {_f(r['latency_p95_ms'])} / {_f(r['latency_max_ms'])} "
             f"| {100 * r['duty_cycle']:.1f} % | {r['watchdog_stops']} |"
         )
@@ -174,7 +175,8 @@ sessions' jobs on the machine); {args.runs} runs in {wall:.0f} s of wall time.
 
 {table(rows)}
 
-Reached {reached} of {len(rows)}; median command latency over the runs
+Reached {reached} of {len(rows)}, {sum(r['collisions'] for r in rows)} collisions in {sum(r['collisions'] > 0 for r in rows)} runs
+(closest {min(r['min_gap_m'] for r in rows):.2f} m); median command latency over the runs
 {statistics.median(lats) if lats else float('nan'):.0f} ms. Host-side SLAM + detection + navigation took
 {statistics.mean(r['ms_per_cycle'] for r in rows):.1f} ms a cycle on average (p95 up to
 {max(r['ms_per_cycle_p95'] for r in rows):.1f} ms); {sum(r['scans_skipped'] for r in rows)} scans skipped for lag.
@@ -193,7 +195,7 @@ period) were {100 * hb_share:.0f} % of the host's airtime, commands and their re
             readme.write_text(old[:i].rstrip("\n") + "\n" + text + rest, encoding="utf-8")
         else:
             readme.write_text(old.rstrip("\n") + "\n" + text, encoding="utf-8")
-        print(f"\nappended to {readme}")
+        print(f"\nwrote the section to {readme}")
     return 0
 
 

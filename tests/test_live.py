@@ -271,7 +271,7 @@ def test_commander_schedules_paths_stops_and_rate_limited_velocities() -> None:
     kind, (vx, vy, om) = link.sent[-1]
     assert kind == "velocity" and abs(vx) < 1e-9 and abs(vy + 0.5) < 1e-9 and om == 0.0
     assert c.executing_velocity() == (0.5, 0.0)
-    c.update(_step(bent, velocity=(0.0, 0.5), evasive=True), pose, 4.3)  # too soon
+    c.update(_step(bent, velocity=(0.6, 0.1), evasive=True), pose, 4.3)  # too soon, a small change
     c.update(_step(bent, velocity=(0.55, 0.0), evasive=True), pose, 5.0)  # too small a change
     assert len(link.sent) == 4
     # The navigator commits to what the robot executes, not to what it chose since.
@@ -288,6 +288,37 @@ def test_commander_schedules_paths_stops_and_rate_limited_velocities() -> None:
     assert link.sent[-1][0] == "path" and len(link.sent) == 7
     c.update(_step(None), pose, 8.0)  # no path: stop
     assert link.sent[-1] == ("stop",)
+    assert c.stale_stops == 0
+
+
+def test_a_step_aside_that_cannot_be_sent_yet_stops_the_robot_at_once() -> None:
+    link = _FakeLink()
+    c = _Commander(link, LiveConfig())
+    pose = np.array([0.0, 0.0, 0.0])
+    c.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
+    assert link.sent[-1] == ("velocity", (0.5, 0.0, 0.0))
+    # 0.3 s later the walker has moved and the step aside turns round; the interval is not up,
+    # so the robot is stopped rather than left executing the old one.
+    c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.3)
+    assert link.sent[-1] == ("stop",) and c.stale_stops == 1 and c.executing_velocity() is None
+    c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.5)  # still too soon: nothing
+    assert len(link.sent) == 2
+    c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.8)  # then the new one
+    assert link.sent[-1] == ("velocity", (-0.5, 0.0, 0.0))
+    # Along a path, what the robot executes is its measured velocity.
+    line = np.column_stack([np.linspace(0, 5, 51), np.zeros(51)])
+    c.update(_step(line), pose, 2.0)
+    assert link.sent[-1][0] == "path"
+    c.update(_step(line, velocity=(0.55, 0.05), evasive=True), pose, 2.2, velocity=(0.6, 0.0))
+    assert len(link.sent) == 4  # close to what it does: wait for the interval
+    c.update(_step(line, velocity=(0.0, -0.6), evasive=True), pose, 2.3, velocity=(0.6, 0.0))
+    assert link.sent[-1] == ("stop",) and c.stale_stops == 2
+    # Off, the robot keeps the old command until the interval is up.
+    link2 = _FakeLink()
+    c2 = _Commander(link2, LiveConfig(stale_stop_change=None))
+    c2.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
+    c2.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.3)
+    assert len(link2.sent) == 1 and c2.stale_stops == 0
 
 
 def test_simplify_path_keeps_corners_within_tolerance() -> None:

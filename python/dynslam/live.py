@@ -115,6 +115,12 @@ class LiveConfig:
     #: Command scheduling (see the module's documentation).
     command_interval: float = 0.7
     velocity_change: float = 0.1
+    #: When the step aside the navigator wants differs by more than this (m/s) from what the
+    #: robot executes (the velocity it was sent, or its measured velocity along a path) and
+    #: cannot be sent yet (``command_interval``, or a command in flight), the robot is stopped
+    #: at once: a stop pre-empts, and a set-point chosen a second ago against a walker who has
+    #: moved since is no safer than standing (None: wait for the interval).
+    stale_stop_change: float | None = 0.3
     max_waypoints: int = 9
     path_tolerance: float = 0.05
     resend_distance: float = 0.25
@@ -182,6 +188,8 @@ class LiveSummary:
     paths_kept: int = 0
     velocities_sent: int = 0
     stops_sent: int = 0
+    #: Of those stops, the ones for a step aside that could not be sent yet (``stale_stop_change``).
+    stale_stops: int = 0
     #: First send to acknowledgement, ms.
     latency_median_ms: float | None = None
     latency_p95_ms: float | None = None
@@ -221,7 +229,8 @@ class LiveSummary:
             f"{self.frames_dropped} frames dropped, {self.frames_truncated} truncated, "
             f"{self.profiles_missed} profiles missed, {self.lidar_stops} stops for no scans",
             f"  radio:  {self.commands} commands ({self.paths_sent} paths in {self.path_frames} frames, "
-            f"{self.velocities_sent} velocities, {self.stops_sent} stops), {self.acked} acked, "
+            f"{self.velocities_sent} velocities, {self.stops_sent} stops, {self.stale_stops} of them for a stale step "
+            f"aside), {self.acked} acked, "
             f"{self.failed} failed, {self.retries} retries, {self.heartbeats} heartbeats; latency "
             f"median/p95/max {lat}; airtime {self.airtime_s:.2f} s = {100 * self.duty_cycle:.1f} % "
             f"duty cycle ({100 * self.budget_used:.2f} % of the hourly budget's window); "
@@ -329,7 +338,7 @@ class _Commander:
         self.last_velocity_world: tuple[float, float] | None = None
         self.pending: list[Any] = []
         self.paths_sent = self.path_frames = self.paths_kept = 0
-        self.velocities_sent = self.stops_sent = 0
+        self.velocities_sent = self.stops_sent = self.stale_stops = 0
         self.command_failures = 0
         self.budget_refusals = 0
         self._watchdog_seen = 0
@@ -381,15 +390,17 @@ class _Commander:
             self.stops_sent += 1
             return True
 
-    def update(self, step: NavStep, pose: np.ndarray, now: float) -> None:
-        """One cycle's decision -> at most one command."""
+    def update(self, step: NavStep, pose: np.ndarray, now: float,
+               velocity: tuple[float, float] | None = None) -> None:
+        """One cycle's decision -> at most one command. ``velocity``: the robot's measured
+        world-frame velocity, what it executes along a path."""
         with self.lock:
             self._outcome()
             if step.stopped:
                 self.halt("0.5 m rule")
                 return
             if step.evasive:
-                self._evade(step, pose, now)
+                self._evade(step, pose, now, velocity)
                 return
             if step.path is None or len(step.path) == 0:
                 if self.state in ("path", "velocity", "unknown"):
@@ -397,16 +408,25 @@ class _Commander:
                 return
             self._follow(step.path, pose, now)
 
-    def _evade(self, step: NavStep, pose: np.ndarray, now: float) -> None:
+    def _evade(self, step: NavStep, pose: np.ndarray, now: float, velocity: tuple[float, float] | None) -> None:
         from dynslam.robot import DutyCycleExceeded, LinkError
 
         vx, vy = float(step.velocity[0]), float(step.velocity[1])
         c, s = math.cos(pose[2]), math.sin(pose[2])
         body = (c * vx + s * vy, -s * vx + c * vy)
-        if now - self.last_send < self.cfg.command_interval or self._busy():
+        if self.state == "velocity":
+            executing = self.last_velocity_world
+        elif self.state == "path":
+            executing = velocity
+        else:  # standing, or a stop on its way
+            executing = None
+        change = math.inf if executing is None else math.hypot(vx - executing[0], vy - executing[1])
+        if self.state == "velocity" and change <= self.cfg.velocity_change:
             return
-        if self.state == "velocity" and self.last_velocity is not None and \
-                math.hypot(body[0] - self.last_velocity[0], body[1] - self.last_velocity[1]) <= self.cfg.velocity_change:
+        if now - self.last_send < self.cfg.command_interval or self._busy():
+            limit = self.cfg.stale_stop_change
+            if executing is not None and limit is not None and change > limit:
+                self.stale_stops += self.halt("stale step aside")
             return
         try:
             p = self.link.send_velocity(body[0], body[1], 0.0)
@@ -680,7 +700,7 @@ def run_live(
                 goal_time = mono - t_start
                 log.info("goal reached at %.1f s", goal_time)
             if goal_time is None and not navigator.finished:
-                commander.update(step, pose, mono)
+                commander.update(step, pose, mono, (float(velocity[0]), float(velocity[1])))
                 # Commit to the step aside the robot was sent, not the one chosen this cycle:
                 # the radio passes about one velocity every half second.
                 navigator.executing_evasive = commander.executing_velocity()
@@ -814,6 +834,7 @@ def run_live(
     summary.paths_kept = commander.paths_kept
     summary.velocities_sent = commander.velocities_sent
     summary.stops_sent = commander.stops_sent
+    summary.stale_stops = commander.stale_stops
     lats = list(st.latencies_s)
     summary.latency_median_ms = _percentile_ms(lats, 50)
     summary.latency_p95_ms = _percentile_ms(lats, 95)
