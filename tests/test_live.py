@@ -55,7 +55,7 @@ def check_sane(r, loss: float) -> None:
     assert s.ms_per_cycle < 60
     assert s.paths_sent >= 1 and s.path_frames >= s.paths_sent
     assert s.paths_sent <= s.commands <= s.path_frames + s.velocities_sent + s.stops_sent
-    assert s.acked + s.failed <= s.commands
+    assert s.acked + s.failed + s.preempted <= s.commands
     assert s.frames_sent >= s.commands + s.retries
     assert s.latency_median_ms is not None and 150 < s.latency_median_ms < 1000
     assert s.latency_p95_ms >= s.latency_median_ms and s.latency_max_ms >= s.latency_p95_ms
@@ -319,6 +319,18 @@ def test_a_step_aside_that_cannot_be_sent_yet_stops_the_robot_at_once() -> None:
     c2.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
     c2.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.3)
     assert len(link2.sent) == 1 and c2.stale_stops == 0
+
+
+def test_the_summary_formats_whatever_way_the_run_ended() -> None:
+    from dynslam.live import LiveSummary
+
+    # Interrupted before the goal, explore mode, and at the goal: each a summary, no error.
+    assert "goal not reached" in LiveSummary(reason="interrupted", goal_reached=False).format()
+    assert "goal -," in LiveSummary(reason="explored").format()
+    done = LiveSummary(reason="goal", goal_reached=True, time_to_goal_s=21.25, latency_median_ms=250.0,
+                       latency_p95_ms=900.0, latency_max_ms=1200.0, final_pose=(2.5, -0.5, 0.0))
+    text = done.format()
+    assert "goal reached in 21.2 s" in text and "250 / 900 / 1200 ms" in text and "(2.50, -0.50)" in text
 
 
 def test_simplify_path_keeps_corners_within_tolerance() -> None:

@@ -209,6 +209,7 @@ def test_velocity_setpoints_coalesce_and_stop_preempts() -> None:
     p4 = rig.link.send_velocity(0.4, 0, 0)
     stop = rig.link.stop()  # p4 in flight: pre-empted
     assert p4.done and not p4.ok and p4.error == "pre-empted by stop"
+    assert rig.link.stats.preempted == 1 and rig.link.stats.failed == 0  # dropped, not failed
     rig.run(2.0, until=lambda: stop.done)
     assert stop.ok and rig.robot.mode == Mode.STOPPED and rig.robot.setpoint == Twist()
     assert not rig.link.robot_active

@@ -172,11 +172,13 @@ class LiveSummary:
     garbage_bytes: int = 0
     #: Stops because no scan came for scan_timeout.
     lidar_stops: int = 0
-    #: LoRa: commands handed to the link, acknowledged, failed; frames written, retries,
+    #: LoRa: commands handed to the link, acknowledged, failed, dropped for a stop (pre-empted,
+    #: not a failure); frames written, retries,
     #: heartbeats; replies rejected by reason; the robot's watchdog stops the link heard of.
     commands: int = 0
     acked: int = 0
     failed: int = 0
+    preempted: int = 0
     frames_sent: int = 0
     retries: int = 0
     heartbeats: int = 0
@@ -220,7 +222,12 @@ class LiveSummary:
             else "-"
         )
         pose = "-" if self.final_pose is None else f"({self.final_pose[0]:.2f}, {self.final_pose[1]:.2f})"
-        goal = {None: "-", True: f"reached in {self.time_to_goal_s:.1f} s", False: "not reached"}[self.goal_reached]
+        if self.goal_reached is None:
+            goal = "-"
+        elif self.goal_reached and self.time_to_goal_s is not None:
+            goal = f"reached in {self.time_to_goal_s:.1f} s"
+        else:
+            goal = "reached" if self.goal_reached else "not reached"
         lines = [
             f"live run ended ({self.reason}) after {self.elapsed_s:.1f} s: {self.cycles} cycles, "
             f"{self.scans} scans ({self.scans_skipped} skipped), {self.ms_per_cycle:.1f} ms/cycle "
@@ -229,9 +236,9 @@ class LiveSummary:
             f"{self.frames_dropped} frames dropped, {self.frames_truncated} truncated, "
             f"{self.profiles_missed} profiles missed, {self.lidar_stops} stops for no scans",
             f"  radio:  {self.commands} commands ({self.paths_sent} paths in {self.path_frames} frames, "
-            f"{self.velocities_sent} velocities, {self.stops_sent} stops, {self.stale_stops} of them for a stale step "
-            f"aside), {self.acked} acked, "
-            f"{self.failed} failed, {self.retries} retries, {self.heartbeats} heartbeats; latency "
+            f"{self.velocities_sent} velocities, {self.stops_sent} stops, {self.stale_stops} of them for a "
+            f"stale step aside), {self.acked} acked, {self.failed} failed, {self.preempted} pre-empted "
+            f"by a stop, {self.retries} retries, {self.heartbeats} heartbeats; latency "
             f"median/p95/max {lat}; airtime {self.airtime_s:.2f} s = {100 * self.duty_cycle:.1f} % "
             f"duty cycle ({100 * self.budget_used:.2f} % of the hourly budget's window); "
             f"replies rejected {sum(self.rejected.values())}; watchdog stops seen "
@@ -824,6 +831,7 @@ def run_live(
     summary.commands = st.commands
     summary.acked = st.acked
     summary.failed = st.failed
+    summary.preempted = st.preempted
     summary.frames_sent = st.sent
     summary.retries = st.retries
     summary.heartbeats = st.heartbeats

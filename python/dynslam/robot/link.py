@@ -83,7 +83,8 @@ class LinkStats:
     sent: int = 0  #: frames written: first tries, retries, heartbeats
     retries: int = 0
     acked: int = 0  #: commands acknowledged (including status requests answered)
-    failed: int = 0  #: commands given up (no ack after all retries, refused, duty cycle, stop)
+    failed: int = 0  #: commands given up (no ack after all retries, refused, duty cycle)
+    preempted: int = 0  #: commands dropped for a stop (queued, or in flight): not failures
     refused: int = 0  #: of which acknowledged with AckResult.REFUSED
     heartbeats: int = 0
     suppressed: int = 0  #: setpoints not sent because unchanged
@@ -254,10 +255,10 @@ class CommandLink:
                 return self._inflight  # a stop is already on its way
             now = self.clock()
             for p in self._queue:
-                self._fail(p, "superseded by stop")
+                self._fail(p, "superseded by stop", preempted=True)
             self._queue.clear()
             if self._inflight is not None and not isinstance(self._inflight.message, Stop):
-                self._fail(self._inflight, "pre-empted by stop")
+                self._fail(self._inflight, "pre-empted by stop", preempted=True)
                 self._inflight = None
             self._wanted = msg
             return self._enqueue(msg, now)
@@ -379,8 +380,11 @@ class CommandLink:
         else:
             self._last_tx = now  # try again a heartbeat period later
 
-    def _fail(self, p: Pending, why: str) -> None:
-        self.stats.failed += 1
+    def _fail(self, p: Pending, why: str, preempted: bool = False) -> None:
+        if preempted:
+            self.stats.preempted += 1
+        else:
+            self.stats.failed += 1
         if why == "refused":
             self.stats.refused += 1
         if isinstance(p.message, (Velocity, Waypoints, Stop)):
