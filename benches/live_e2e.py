@@ -55,6 +55,7 @@ def one(run: int, args: argparse.Namespace, key_file: Path) -> dict:
         "stale_stops": s.stale_stops,
         "acked": s.acked,
         "failed": s.failed,
+        "preempted": s.preempted,
         "retries": s.retries,
         "frames_sent": s.frames_sent,
         "heartbeats": s.heartbeats,
@@ -85,7 +86,7 @@ def _f(v, fmt="{:.0f}") -> str:
 
 def table(rows: list[dict]) -> str:
     head = (
-        "| run | reached | time s | collisions | min gap m | commands sent / acked / failed | retries "
+        "| run | reached | time s | collisions | min gap m | commands sent / acked / failed / pre-empted | retries "
         "| latency median / p95 / max ms | duty cycle | watchdog stops |\n"
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     )
@@ -94,7 +95,8 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['run']} | {'yes' if r['reached'] else 'NO'} | {_f(r['time_s'], '{:.1f}')} | {r['collisions']} "
             f"| {r['min_gap_m']:.2f} | {r['commands']} ({r['paths']} paths, {r['velocities']} velocities, "
-            f"{r['stops_sent']} stops, {r['stale_stops']} stale) / {r['acked']} / {r['failed']} | {r['retries']} "
+            f"{r['stops_sent']} stops, {r['stale_stops']} stale) / {r['acked']} / {r['failed']} / {r['preempted']} "
+            f"| {r['retries']} "
             f"| {_f(r['latency_median_ms'])} / {_f(r['latency_p95_ms'])} / {_f(r['latency_max_ms'])} "
             f"| {100 * r['duty_cycle']:.1f} % | {r['watchdog_stops']} |"
         )

@@ -294,9 +294,10 @@ def test_commander_schedules_paths_stops_and_rate_limited_velocities() -> None:
 def test_a_step_aside_that_cannot_be_sent_yet_stops_the_robot_at_once() -> None:
     link = _FakeLink()
     c = _Commander(link, LiveConfig())
-    pose = np.array([0.0, 0.0, 0.0])
+    # Heading +90 degrees: world (0.5, 0) is body (0, -0.5).
+    pose = np.array([0.0, 0.0, math.pi / 2])
     c.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
-    assert link.sent[-1] == ("velocity", (0.5, 0.0, 0.0))
+    assert link.sent[-1][0] == "velocity" and link.sent[-1][1] == pytest.approx((0.0, -0.5, 0.0))
     # 0.3 s later the walker has moved and the step aside turns round; the interval is not up,
     # so the robot is stopped rather than left executing the old one.
     c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.3)
@@ -304,15 +305,52 @@ def test_a_step_aside_that_cannot_be_sent_yet_stops_the_robot_at_once() -> None:
     c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.5)  # still too soon: nothing
     assert len(link.sent) == 2
     c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.8)  # then the new one
-    assert link.sent[-1] == ("velocity", (-0.5, 0.0, 0.0))
-    # Along a path, what the robot executes is its measured velocity.
-    line = np.column_stack([np.linspace(0, 5, 51), np.zeros(51)])
+    assert link.sent[-1][0] == "velocity" and link.sent[-1][1] == pytest.approx((0.0, 0.5, 0.0))
+    # A sideways turn of the same speed, where going on is as near as standing: no stop.
+    c.update(_step(velocity=(-0.35, 0.35), evasive=True), pose, 1.0)
+    assert len(link.sent) == 3
+    # Along a path, what the robot executes is its measured (world-frame) velocity.
+    line = np.column_stack([np.zeros(51), np.linspace(0, 5, 51)])
     c.update(_step(line), pose, 2.0)
     assert link.sent[-1][0] == "path"
-    c.update(_step(line, velocity=(0.55, 0.05), evasive=True), pose, 2.2, velocity=(0.6, 0.0))
+    c.update(_step(line, velocity=(0.05, 0.55), evasive=True), pose, 2.2, velocity=(0.0, 0.6))
     assert len(link.sent) == 4  # close to what it does: wait for the interval
-    c.update(_step(line, velocity=(0.0, -0.6), evasive=True), pose, 2.3, velocity=(0.6, 0.0))
+    c.update(_step(line, velocity=(0.0, 0.6), evasive=True), pose, 2.25, velocity=(0.0, 0.1))
+    assert len(link.sent) == 4  # only slower than wanted (starting off): wait too
+    c.update(_step(line, velocity=(0.6, 0.0), evasive=True), pose, 2.3, velocity=(0.0, 0.6))
     assert link.sent[-1] == ("stop",) and c.stale_stops == 2
+
+
+def test_a_stale_step_aside_stops_while_a_command_is_in_flight_and_retries_a_refused_stop() -> None:
+    from dynslam.robot import DutyCycleExceeded
+
+    link = _FakeLink()
+    c = _Commander(link, LiveConfig())
+    pose = np.array([0.0, 0.0, 0.0])
+    in_flight = _FakePending()
+    in_flight.done = False
+    link.send_velocity = lambda vx, vy, om: (link.sent.append(("velocity", (vx, vy, om))), in_flight)[1]
+    c.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
+    # Long past the interval, but the velocity is still being retried: stop meanwhile.
+    c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 5.0)
+    assert link.sent[-1] == ("stop",) and c.stale_stops == 1
+
+    refusing = _FakeLink()
+    c = _Commander(refusing, LiveConfig())
+    c.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
+
+    def refuse():
+        raise DutyCycleExceeded("budget used up", airtime_s=0.05, used_s=36.0, allowed_s=36.0, retry_after_s=1.0)
+
+    refusing.stop = refuse
+    c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.3)
+    # Not sent, not counted, and the robot is still believed to execute the old velocity, so
+    # the next cycle tries again.
+    assert c.stale_stops == 0 and c.budget_refusals == 1 and c.executing_velocity() == (0.5, 0.0)
+    refusing.stop = lambda: (refusing.sent.append(("stop",)), _FakePending())[1]
+    c.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.4)
+    assert refusing.sent[-1] == ("stop",) and c.stale_stops == 1
+
     # Off, the robot keeps the old command until the interval is up.
     link2 = _FakeLink()
     c2 = _Commander(link2, LiveConfig(stale_stop_change=None))

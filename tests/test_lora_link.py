@@ -217,6 +217,18 @@ def test_velocity_setpoints_coalesce_and_stop_preempts() -> None:
     assert rig.link.stats.heartbeats == 0  # nothing to keep alive
 
 
+def test_a_stop_drops_every_queued_chunk_of_a_long_path_as_preempted() -> None:
+    rig = Rig("stop-chunks")
+    first = rig.link.send_velocity(0.1, 0, 0)  # in flight, so the path's chunks queue behind it
+    chunks = rig.link.send_waypoints([(0.1 * i, 0.0) for i in range(1, 31)])  # 4 chunks
+    assert len(chunks) == 4
+    stop = rig.link.stop()
+    assert all(p.done and not p.ok for p in [first, *chunks])
+    assert rig.link.stats.preempted == 5 and rig.link.stats.failed == 0
+    rig.run(2.0, until=lambda: stop.done)
+    assert stop.ok and rig.robot.mode == Mode.STOPPED
+
+
 def test_waypoints_in_chunks_are_followed_with_limits() -> None:
     rig = Rig("wp", robot_kw={"max_speed": 0.5, "max_accel": 0.5})
     path = [(0.2 * i, 0.1 * i) for i in range(1, 21)]  # 20 points: 3 chunks of <= 9

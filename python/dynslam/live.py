@@ -22,13 +22,18 @@ itself with :meth:`dynslam.robot.RobotEndpoint.velocity_for`):
   is nearly used up. Re-plans that give the same path send nothing. Once the estimate is within
   the goal tolerance, the goal alone is sent if the robot's path does not end there; the run
   ends when the robot rests there.
-* *Stop* (``stop``) — at once (pre-empting whatever is queued) when the navigator's 0.5 m rule
-  holds the robot, when there is no path, when no scan came for ``scan_timeout`` seconds (a
-  blind robot must not drive), and at shutdown.
+* *Stop* (``stop``) — at once (pre-empting whatever is queued or in flight; those commands
+  count as pre-empted, not failed) when the navigator's 0.5 m rule holds the robot, when there
+  is no path, when no scan came for ``scan_timeout`` seconds (a blind robot must not drive),
+  when a step aside cannot be sent yet and the robot does something else (below), and at
+  shutdown.
 * *Velocity* (``send_velocity``, body frame) — only for the navigator's evasive moves (the
   velocity check stepping out of a walker's way), at most one every ``command_interval``
   seconds and only when it changed by more than ``velocity_change`` m/s (or on entering the
-  evasive move).
+  evasive move). One that must wait (the interval, or a command in flight) and differs by more
+  than ``stale_stop_change`` m/s from what the robot executes, where standing is nearer it,
+  stops the robot meanwhile (``stale_stops``): under loss a velocity can take a second or two
+  to get through, and the walker it was chosen against has moved by then.
 * Any other command (waypoints, velocity) waits ``command_interval`` after the one before, and
   while the previous one is still in flight (stop-and-wait, retries under loss), so that
   commands never pile up in the link's queue.
@@ -117,9 +122,10 @@ class LiveConfig:
     velocity_change: float = 0.1
     #: When the step aside the navigator wants differs by more than this (m/s) from what the
     #: robot executes (the velocity it was sent, or its measured velocity along a path) and
-    #: cannot be sent yet (``command_interval``, or a command in flight), the robot is stopped
-    #: at once: a stop pre-empts, and a set-point chosen a second ago against a walker who has
-    #: moved since is no safer than standing (None: wait for the interval).
+    #: cannot be sent yet (``command_interval``, or a command in flight), and standing is
+    #: nearer the wanted one than going on, the robot is stopped at once: a stop pre-empts,
+    #: and a set-point chosen a second ago against a walker who has moved since is no safer
+    #: than standing (None: wait for the interval).
     stale_stop_change: float | None = 0.3
     max_waypoints: int = 9
     path_tolerance: float = 0.05
@@ -421,18 +427,22 @@ class _Commander:
         vx, vy = float(step.velocity[0]), float(step.velocity[1])
         c, s = math.cos(pose[2]), math.sin(pose[2])
         body = (c * vx + s * vy, -s * vx + c * vy)
-        if self.state == "velocity":
-            executing = self.last_velocity_world
+        # What the robot executes, in the world frame: the body-frame command it was sent
+        # turned by its heading now (it does not turn), or along a path its measured velocity.
+        executing: tuple[float, float] | None = None
+        if self.state == "velocity" and self.last_velocity is not None:
+            bx, by = self.last_velocity
+            executing = (c * bx - s * by, s * bx + c * by)
         elif self.state == "path":
             executing = velocity
-        else:  # standing, or a stop on its way
-            executing = None
         change = math.inf if executing is None else math.hypot(vx - executing[0], vy - executing[1])
         if self.state == "velocity" and change <= self.cfg.velocity_change:
             return
         if now - self.last_send < self.cfg.command_interval or self._busy():
             limit = self.cfg.stale_stop_change
-            if executing is not None and limit is not None and change > limit:
+            # Stop only where standing is nearer the wanted step aside than going on: not a
+            # robot that is only slower than wanted (starting, or speeding up the same way).
+            if executing is not None and limit is not None and change > limit and math.hypot(vx, vy) < change:
                 self.stale_stops += self.halt("stale step aside")
             return
         try:

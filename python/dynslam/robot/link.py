@@ -254,9 +254,11 @@ class CommandLink:
                     and not self._queue):
                 return self._inflight  # a stop is already on its way
             now = self.clock()
-            for p in self._queue:
-                self._fail(p, "superseded by stop", preempted=True)
+            # Emptied first: failing a path's chunk drops its other chunks from the queue.
+            dropped = list(self._queue)
             self._queue.clear()
+            for p in dropped:
+                self._fail(p, "superseded by stop", preempted=True)
             if self._inflight is not None and not isinstance(self._inflight.message, Stop):
                 self._fail(self._inflight, "pre-empted by stop", preempted=True)
                 self._inflight = None
@@ -397,7 +399,10 @@ class CommandLink:
                         and q.message.path_id == p.message.path_id]
                 for q in rest:
                     self._queue.remove(q)
-                    self.stats.failed += 1
+                    if preempted:
+                        self.stats.preempted += 1
+                    else:
+                        self.stats.failed += 1
                     q._finish(False, "an earlier chunk of the path failed")
         p._finish(False, why)
 
