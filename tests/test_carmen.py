@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from dynslam.datasets import (
     CarmenDataset,
     ReadStats,
+    RobotLaser1Writer,
     Scan,
     flaser_angle_step,
     open_dataset,
@@ -458,6 +459,31 @@ def test_writer_rejects_uneven_angles_and_leaves_no_file(tmp_path: Path) -> None
 def test_writer_rejects_non_finite_fields(tmp_path: Path, scan: Scan) -> None:
     with pytest.raises(DynslamError, match="finite"):
         write_robotlaser1(tmp_path / "a.log", [scan])
+
+
+def test_streaming_writer_skips_a_refused_scan_and_names_the_file_only_when_closed(tmp_path: Path) -> None:
+    good = Scan.from_start_step([1.0, 2.0, 3.0], 0.0, 0.1, stamp=0.0, range_max=5.0)
+    later = Scan.from_start_step([1.5, 2.5, 3.5], 0.0, 0.1, stamp=2.0, range_max=5.0)
+    uneven = Scan(ranges=[1.0, 2.0, 3.0], angles=[0.0, 0.1, 0.3], stamp=1.0, range_max=5.0)
+    out = tmp_path / "a.log.gz"
+    w = RobotLaser1Writer(out)
+    w.write(good)
+    with pytest.raises(DynslamError, match="not uniformly spaced"):
+        w.write(uneven)
+    w.write(later)
+    assert not out.exists() and w.partial.exists()
+    w.close()
+    w.close()  # a second close does nothing
+    assert w.written == 2 and not w.partial.exists()
+    assert [s.stamp for s in CarmenDataset(out)] == [0.0, 2.0]
+    # An exception inside the block, or abort(): no file, no partial file.
+    with pytest.raises(RuntimeError), RobotLaser1Writer(tmp_path / "b.log") as w2:
+        w2.write(good)
+        raise RuntimeError("the run failed")
+    aborted = RobotLaser1Writer(tmp_path / "c.log")
+    aborted.write(good)
+    aborted.abort()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.log.gz"]
 
 
 def test_writer_rejects_hostname_with_spaces(tmp_path: Path) -> None:

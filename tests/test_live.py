@@ -209,6 +209,63 @@ def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> No
     assert r.live.failed >= 1
 
 
+def test_a_live_run_records_its_scans_and_writes_its_map(key_file: Path, tmp_path: Path) -> None:
+    from dynslam.cli import main
+    from dynslam.datasets import CarmenDataset
+
+    log_path, prefix = tmp_path / "run.log.gz", tmp_path / "maps" / "room"
+    r = run_e2e(WORLD, GOAL, key_file, channel="t-record", watchdog_s=2.0, max_time=4.0, record_path=log_path,
+                map_prefix=prefix, **QUIET)
+    s = r.live
+    assert s.reason == "max_time" and s.record_error is None
+    assert s.recorded_scans == s.cycles > 20
+    assert not log_path.with_name(log_path.name + ".partial").exists()
+    scans = list(CarmenDataset(log_path))
+    assert len(scans) == s.recorded_scans
+    # Each scan with the loop's estimate: the first at the start pose, the last at the final one.
+    np.testing.assert_allclose(scans[0].pose, [-4.5, -0.5, 0.0], atol=1e-9)  # the world's sensor pose
+    np.testing.assert_allclose(scans[-1].pose, s.final_pose, atol=1e-9)
+    assert np.all(np.diff([sc.stamp for sc in scans]) > 0)
+    assert {sc.ranges.size for sc in scans} == {720}  # the world's 0.5 degree beams, every one
+    assert np.isfinite(scans[5].ranges[scans[5].valid]).all() and scans[5].valid.mean() > 0.9
+    assert [Path(f).name for f in s.map_files] == ["room.pgm", "room.yaml", "room.xml", "room.png"]
+    assert all(Path(f).stat().st_size > 0 for f in s.map_files)
+    assert "resolution: 0.05" in (tmp_path / "maps" / "room.yaml").read_text()
+    # The recording can be mapped again offline.
+    assert main(["slam", str(log_path), "--out", str(tmp_path / "poses.txt"), "--quiet"]) == 0
+    rows = np.loadtxt(tmp_path / "poses.txt", comments="#")
+    assert len(rows) == len(scans)
+    # SLAM over the recording (first scan at [0 0 0]) ends where the live loop's estimate did.
+    x, y, th = rows[-1, 1:]
+    end = (-4.5 + x, -0.5 + y)  # the start's heading is 0
+    assert math.dist(end, s.final_pose[:2]) < 0.05
+
+
+def test_a_scan_the_log_cannot_hold_is_left_out_and_a_write_error_ends_only_the_recording(tmp_path: Path) -> None:
+    from dynslam.datasets import CarmenDataset, Scan
+    from dynslam.live import _Recorder
+
+    def scan(stamp: float, angles: list[float], origin: str) -> Scan:
+        return Scan(ranges=np.full(len(angles), 2.0), angles=np.array(angles), stamp=stamp, range_max=30.0,
+                    origin=origin)
+
+    rec = _Recorder(tmp_path / "r.log")
+    rec.add(scan(1.0, [0.0, 0.1, 0.2], "p#1"), np.array([1.0, 2.0, 0.5]))
+    rec.add(scan(2.0, [0.0, 0.1, 0.5], "p#2"), np.zeros(3))  # not evenly spaced
+    rec.add(scan(3.0, [0.0, 0.1, 0.2], "p#3"), np.array([1.5, 2.0, 0.5]))
+    rec.close()
+    assert rec.written == 2 and rec.left_out == 1
+    assert rec.error is not None and "p#2" in rec.error and "not uniformly spaced" in rec.error
+    back = list(CarmenDataset(tmp_path / "r.log"))
+    assert [s.stamp for s in back] == [1.0, 3.0]
+    np.testing.assert_allclose(back[1].pose, [1.5, 2.0, 0.5])
+    # A directory that is not there: no recording, an error naming the file, no exception.
+    missing = _Recorder(tmp_path / "no" / "such" / "r.log")
+    missing.add(scan(1.0, [0.0, 0.1], "p#1"), np.zeros(3))
+    missing.close()
+    assert missing.written == 0 and missing.error is not None and "r.log" in missing.error
+
+
 # -- pieces ------------------------------------------------------------------------------------
 
 
@@ -402,6 +459,9 @@ def test_command_line_arguments(key_file: Path) -> None:
     args = p.parse_args(["--lidar", "127.0.0.1:5000", "--radio", "lorasim://x?side=host", "--key-file",
                          str(key_file), "--goal", "1,2"])
     assert args.goal == "1,2" and not args.explore
+    assert args.record is None and args.map is None
+    more = p.parse_args(["--lidar", "h:1", "--radio", "r", "--explore", "--record", "run.log.gz", "--map", "out/hall"])
+    assert more.record == Path("run.log.gz") and more.map == Path("out/hall")
     with pytest.raises(SystemExit):
         p.parse_args(["--lidar", "h:1", "--radio", "r"])  # neither --goal nor --explore
     q = argparse.ArgumentParser()

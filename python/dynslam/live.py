@@ -56,6 +56,7 @@ The status line (stderr) is rewritten in place (``\\r``) on a terminal, else pri
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -137,6 +138,14 @@ class LiveConfig:
     finish_on_goal: bool = True
     #: Give up after this many seconds (None: run until stopped).
     max_time: float | None = None
+    #: Stream every scan the loop processes, with its pose estimate as the laser pose, to this
+    #: CARMEN log (ROBOTLASER1; gzip if it ends in .gz): the run can be replayed, or mapped
+    #: again with loop closures (``dynslam slam LOG --map PREFIX``). Scans skipped for lag are
+    #: not in it. The file appears when the run ends (``.partial`` until then).
+    record_path: str | Path | None = None
+    #: Write the map the loop built (dynamic objects left out) at the end of the run:
+    #: PREFIX.pgm + PREFIX.yaml (ROS), PREFIX.xml (IEEE 1873), PREFIX.png.
+    map_prefix: str | Path | None = None
     #: rerun: an .rrd file and/or a spawned viewer (neither: no rerun).
     rerun_path: str | Path | None = None
     rerun_spawn: bool = False
@@ -213,6 +222,13 @@ class LiveSummary:
     goal_reached: bool | None = None
     time_to_goal_s: float | None = None
     final_pose: tuple[float, float, float] | None = None
+    #: Scans written to ``record_path``, scans it could not hold, and the first error (a scan
+    #: left out, or why recording stopped early).
+    recorded_scans: int = 0
+    record_left_out: int = 0
+    record_error: str | None = None
+    #: The map files written (``map_prefix``).
+    map_files: list[str] = field(default_factory=list)
     #: Whether the final stop was acknowledged.
     stop_acked: bool = False
     error: str | None = None
@@ -253,6 +269,11 @@ class LiveSummary:
             f"{dict(self.replans)}, {self.evasive_cycles} evasive cycles; final stop "
             f"{'acknowledged' if self.stop_acked else 'NOT acknowledged'}",
         ]
+        if self.recorded_scans or self.record_error:
+            trouble = f", {self.record_left_out} left out; {self.record_error}" if self.record_error else ""
+            lines.append(f"  record: {self.recorded_scans} scans{trouble}")
+        if self.map_files:
+            lines.append(f"  map:    {', '.join(self.map_files)}")
         if self.error:
             lines.append(f"  error:  {self.error}")
         return "\n".join(lines)
@@ -544,7 +565,88 @@ class _StatusLine:
 
 
 # ---------------------------------------------------------------------------------------------
+# Recording
+
+
+class _Recorder:
+    """Streams scans to a CARMEN log from a thread of its own, so that a slow disk never holds
+    up the loop. A scan the format cannot hold (beams not evenly spaced) is left out and
+    counted; a write error (a full disk) ends the recording and keeps what it has. Either is
+    logged and kept in :attr:`error`; the loop goes on."""
+
+    _END = object()
+
+    def __init__(self, path: str | Path) -> None:
+        import queue
+
+        self.path = Path(path)
+        self.written = 0
+        self.left_out = 0
+        self.error: str | None = None
+        self._stopped = False
+        self._queue: queue.Queue[Any] = queue.Queue()
+        self._thread = threading.Thread(target=self._run, name="live-record", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from dynslam.datasets.carmen import RobotLaser1Writer
+
+        try:
+            out = RobotLaser1Writer(self.path, hostname="dynslam-live")
+        except OSError as e:
+            self._stop(f"{self.path}: {e}")
+            return
+        try:
+            while (scan := self._queue.get()) is not self._END:
+                try:
+                    out.write(scan)
+                except DynslamError as e:
+                    self.left_out += 1
+                    if self.error is None:
+                        self.error = str(e)
+                        log.error("scan not recorded: %s", e)
+                self.written = out.written
+        except Exception as e:  # noqa: BLE001 - a recording must never end the run
+            self._stop(f"{self.path}: {e}")
+        finally:
+            try:
+                out.close()
+            except OSError as e:
+                log.error("recording %s not finished: %s (what was written is in %s)", self.path, e, out.partial)
+
+    def _stop(self, why: str) -> None:
+        self.error = why
+        self._stopped = True
+        log.error("recording stopped: %s", why)
+
+    def add(self, scan: Any, pose: np.ndarray) -> None:
+        if not self._stopped:
+            self._queue.put(dataclasses.replace(scan, pose=np.array(pose, dtype=np.float64)))
+
+    def close(self) -> None:
+        self._queue.put(self._END)
+        self._thread.join()
+
+
+# ---------------------------------------------------------------------------------------------
 # The loop
+
+
+def _write_map(prefix: Path, grid: Any) -> list[str]:
+    """The loop's map as ROS, IEEE 1873 and PNG files; an error is logged, not raised (the
+    robot is stopped already and the summary must still come)."""
+    from dynslam.maps import write_ieee1873, write_png, write_ros_map
+
+    try:
+        if prefix.parent != Path(""):
+            prefix.parent.mkdir(parents=True, exist_ok=True)
+        pgm, yaml = write_ros_map(prefix, grid)
+        xml = write_ieee1873(prefix.with_name(prefix.name + ".xml"), grid)
+        png = write_png(prefix.with_name(prefix.name + ".png"), grid)
+    except (OSError, DynslamError) as e:
+        log.error("map not written to %s: %s", prefix, e)
+        return []
+    return [str(pgm), str(yaml), str(xml), str(png)]
 
 
 def _percentile_ms(values: list[float], q: float) -> float | None:
@@ -592,6 +694,7 @@ def run_live(
     status = _StatusLine(sys.stderr if status_stream is None else status_stream, cfg.status_interval) \
         if cfg.status else _StatusLine(None, 1.0)
 
+    recorder = None if cfg.record_path is None else _Recorder(cfg.record_path)
     viz: Any = None
     if cfg.rerun_path is not None or cfg.rerun_spawn:
         from dynslam.viz import RerunVisualizer
@@ -708,6 +811,8 @@ def run_live(
             seen = perception.step(scan)
             pose, objects, mask, tracks = seen.pose, seen.objects, seen.dynamic, seen.tracks
             map_rebuilt = seen.map_rebuilt
+            if recorder is not None:
+                recorder.add(scan, pose)
             poses_t.append((stamp, pose.copy()))
             t_old, p_old = poses_t[0]
             velocity = (pose[:2] - p_old[:2]) / (stamp - t_old) if stamp - t_old > 1e-3 else np.zeros(2)
@@ -827,6 +932,11 @@ def run_live(
             port.close()
         except Exception:  # noqa: BLE001
             pass
+        if recorder is not None:
+            recorder.close()
+            summary.recorded_scans = recorder.written
+            summary.record_left_out = recorder.left_out
+            summary.record_error = recorder.error
 
     # The summary.
     summary.elapsed_s = time.monotonic() - t_start
@@ -868,6 +978,8 @@ def run_live(
     if cycle_ms:
         summary.ms_per_cycle = float(np.mean(cycle_ms))
         summary.ms_per_cycle_p95 = float(np.percentile(cycle_ms, 95))
+    if cfg.map_prefix is not None:
+        summary.map_files = _write_map(Path(cfg.map_prefix), grid)
     if viz is not None:
         try:
             viz.finish(
@@ -929,6 +1041,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--heartbeat", type=float, default=0.65, help="heartbeat period in seconds (at most a third of the robot's watchdog)")
     parser.add_argument("--max-time", type=float, default=None, help="end after this many seconds")
     parser.add_argument("--no-finish", action="store_true", help="keep running when the goal is reached")
+    parser.add_argument("--record", type=Path, default=None, metavar="LOG",
+                        help="stream the scans with their pose estimates to this CARMEN log (.gz: compressed)")
+    parser.add_argument("--map", type=Path, default=None, metavar="PREFIX",
+                        help="write the map at the end: PREFIX.pgm + .yaml (ROS), .xml (IEEE 1873), .png")
     parser.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd", help="record to this rerun file")
     parser.add_argument("--spawn", action="store_true", help="open the rerun viewer (live)")
     parser.add_argument("--status-interval", type=float, default=5.0, help="seconds between status lines when not on a terminal")
@@ -954,6 +1070,8 @@ def run(args: argparse.Namespace) -> int:
         heartbeat_s=args.heartbeat,
         max_time=args.max_time,
         finish_on_goal=not args.no_finish,
+        record_path=args.record,
+        map_prefix=args.map,
         rerun_path=args.rerun,
         rerun_spawn=args.spawn,
         status_interval=args.status_interval,

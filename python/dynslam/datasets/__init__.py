@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from dynslam.datasets.base import Dataset, ReadStats
-from dynslam.datasets.carmen import CarmenDataset, flaser_angle_step, write_robotlaser1
+from dynslam.datasets.carmen import CarmenDataset, RobotLaser1Writer, flaser_angle_step, write_robotlaser1
 from dynslam.datasets.npz import FORMAT_TAG, RecordingDataset, write_recording
 from dynslam.datasets.rosbag import RosbagDataset
 from dynslam.datasets.scan import Scan
@@ -20,6 +20,7 @@ __all__ = [
     "Dataset",
     "ReadStats",
     "RecordingDataset",
+    "RobotLaser1Writer",
     "RosbagDataset",
     "Scan",
     "flaser_angle_step",

@@ -42,7 +42,7 @@ from dynslam.datasets.base import Dataset
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
 
-__all__ = ["CarmenDataset", "flaser_angle_step", "write_robotlaser1"]
+__all__ = ["CarmenDataset", "RobotLaser1Writer", "flaser_angle_step", "write_robotlaser1"]
 
 _GZIP_MAGIC = b"\x1f\x8b"
 
@@ -381,25 +381,73 @@ def write_robotlaser1(path: str | Path, scans: Iterable[Scan], hostname: str = "
 
     The file appears at ``path`` only once complete. Returns the number of scans written.
     """
-    path = Path(path)
-    if not hostname or any(c.isspace() for c in hostname):
-        raise DynslamError(f"{path}: hostname must be one non-empty word, got {hostname!r}")
-    partial = path.with_name(path.name + ".partial")
-    written = 0
-    try:
-        with partial.open("wb") as raw, _text_output(raw, path) as out:
-            out.write("# CARMEN log written by dynslam\n")
-            out.write(
+    with RobotLaser1Writer(path, hostname) as out:
+        for scan in scans:
+            out.write(scan)
+    return out.written
+
+
+class RobotLaser1Writer:
+    """A CARMEN log of ``ROBOTLASER1`` lines written one scan at a time (see
+    :func:`write_robotlaser1` for the fields); gzip if ``path`` ends in ``.gz``.
+
+    The lines go to ``path`` + ``.partial``, renamed to ``path`` by :meth:`close`. Used as a
+    context manager, an exception inside the block removes the partial file instead. A scan
+    :meth:`write` refuses (:class:`DynslamError`) leaves the file as it was.
+    """
+
+    def __init__(self, path: str | Path, hostname: str = "dynslam") -> None:
+        self.path = Path(path)
+        if not hostname or any(c.isspace() for c in hostname):
+            raise DynslamError(f"{self.path}: hostname must be one non-empty word, got {hostname!r}")
+        self.hostname = hostname
+        #: Scans written so far.
+        self.written = 0
+        self.partial = self.path.with_name(self.path.name + ".partial")
+        raw = self.partial.open("wb")
+        try:
+            self._out = _text_output(raw, self.path)
+            self._out.write("# CARMEN log written by dynslam\n")
+            self._out.write(
                 "# ROBOTLASER1 laser_type start_angle field_of_view angular_resolution"
                 " maximum_range accuracy remission_mode num_readings [ranges] num_remissions"
                 " [remissions] laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv"
                 " forward_safety_dist side_safety_dist turn_axis timestamp hostname"
                 " logger_timestamp\n"
             )
-            for scan in scans:
-                out.write(_robotlaser1_line(scan, hostname))
-                written += 1
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return written
+        except BaseException:
+            raw.close()
+            self.partial.unlink(missing_ok=True)
+            raise
+        self._raw = raw
+
+    def write(self, scan: Scan) -> None:
+        """Append one scan (its line is built first, so a refused scan writes nothing)."""
+        self._out.write(_robotlaser1_line(scan, self.hostname))
+        self.written += 1
+
+    def close(self) -> None:
+        """Finish the file and give it its name."""
+        if self._raw.closed:
+            return
+        self._out.close()
+        self._raw.close()
+        os.replace(self.partial, self.path)
+
+    def abort(self) -> None:
+        """Close and remove the partial file."""
+        if not self._raw.closed:
+            try:
+                self._out.close()
+            finally:
+                self._raw.close()
+        self.partial.unlink(missing_ok=True)
+
+    def __enter__(self) -> RobotLaser1Writer:
+        return self
+
+    def __exit__(self, kind: object, error: object, trace: object) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
