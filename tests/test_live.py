@@ -416,6 +416,19 @@ def test_a_stale_step_aside_stops_while_a_command_is_in_flight_and_retries_a_ref
     assert len(link2.sent) == 1 and c2.stale_stops == 0
 
 
+def test_the_run_ends_only_with_the_robot_standing_at_the_goal() -> None:
+    link = _FakeLink()
+    c = _Commander(link, LiveConfig())
+    goal = (2.5, -0.5)
+    c.update(_step([goal]), np.array([2.53, -0.76, 0.0]), 30.0)  # the goal alone, sent
+    assert link.sent[-1] == ("path", [goal])
+    # It overshot and, turning back, stands for a moment 0.46 m past the goal: not yet.
+    assert not c.rests_at(goal, np.array([2.55, -0.04, 0.0]), 0.0, 31.4, 0.3)
+    assert not c.rests_at(goal, np.array([2.51, -0.48, 0.0]), 0.2, 32.5, 0.3)  # still moving
+    assert not c.rests_at(goal, np.array([2.51, -0.48, 0.0]), 0.0, 30.5, 0.3)  # just sent
+    assert c.rests_at(goal, np.array([2.51, -0.48, 0.0]), 0.0, 32.5, 0.3)
+
+
 def test_the_summary_formats_whatever_way_the_run_ended() -> None:
     from dynslam.live import LiveSummary
 

@@ -402,6 +402,19 @@ class _Commander:
         with self.lock:
             return self.last_velocity_world if self.state == "velocity" else None
 
+    def rests_at(self, goal: tuple[float, float], pose: np.ndarray, speed: float, now: float, tolerance: float) -> bool:
+        """Whether the robot stands at ``goal``: sent a path that ends there (acknowledged, a
+        second ago or more), standing (``speed`` under 0.05 m/s) and within ``tolerance`` of it.
+        Standing alone is not enough: a robot that overshot the goal and turns back stands
+        for a moment half a metre past it."""
+        with self.lock:
+            return (
+                self.state == "path" and self.sent_path is not None
+                and math.dist(self.sent_path[-1], goal) <= 0.1 and not self._busy()
+                and now - self.last_send > 1.0 and speed < 0.05
+                and math.dist((float(pose[0]), float(pose[1])), goal) <= tolerance
+            )
+
     def halt(self, why: str) -> bool:
         """Sends a stop unless the robot is known to stand; True if one was sent."""
         from dynslam.robot import DutyCycleExceeded, LinkError
@@ -878,12 +891,7 @@ def run_live(
                     at_rest = state["speed"] < 0.05
                 else:
                     commander.update(NavStep((0.0, 0.0), np.array([goal]), None, False, False), pose, mono)
-                    with commander.lock:
-                        at_rest = (
-                            commander.state == "path" and commander.sent_path is not None
-                            and math.dist(commander.sent_path[-1], goal) <= 0.1 and not commander._busy()
-                            and mono - commander.last_send > 1.0 and state["speed"] < 0.05
-                        )
+                    at_rest = commander.rests_at(goal, pose, state["speed"], mono, nav_cfg.goal_tolerance)
                 if at_rest or mono - settle_since > 5.0:
                     summary.reason = "goal" if goal_time is not None else "explored"
                     break
