@@ -429,6 +429,26 @@ def test_the_run_ends_only_with_the_robot_standing_at_the_goal() -> None:
     assert c.rests_at(goal, np.array([2.51, -0.48, 0.0]), 0.0, 32.5, 0.3)
 
 
+def test_the_last_bit_to_the_goal_keeps_the_0_5_m_rule_and_the_steps_aside() -> None:
+    from dynslam.live import _settle
+
+    link = _FakeLink()
+    c = _Commander(link, LiveConfig())
+    goal = (2.5, -0.5)
+    here = np.array([2.3, -0.5, 0.0])
+    assert not _settle(c, _step(), goal, here, 0.0, (0.2, 0.0), 0.2, 0.3)
+    assert link.sent[-1] == ("path", [goal])  # the goal alone
+    # A walker steps in: the 0.5 m rule stops the robot at once, and it does not count as resting.
+    assert not _settle(c, _step(stopped=True), goal, here, 0.2, (0.2, 0.0), 0.2, 0.3)
+    assert link.sent[-1] == ("stop",)
+    assert not _settle(c, _step(velocity=(0.0, 0.5), evasive=True), goal, here, 2.0, (0.0, 0.0), 0.0, 0.3)
+    assert link.sent[-1] == ("velocity", (0.0, 0.5, 0.0))
+    # Clear again: the goal goes out again, and the robot rests there a second after.
+    assert not _settle(c, _step(), goal, here, 3.0, (0.0, 0.0), 0.0, 0.3)
+    assert link.sent[-1] == ("path", [goal])
+    assert _settle(c, _step(), goal, np.array([2.48, -0.5, 0.0]), 4.5, (0.0, 0.0), 0.0, 0.3)
+
+
 def test_the_summary_formats_whatever_way_the_run_ended() -> None:
     from dynslam.live import LiveSummary
 

@@ -537,6 +537,18 @@ class _Commander:
         self.sent_truncated = truncated
 
 
+def _settle(commander: _Commander, step: NavStep, goal: tuple[float, float], pose: np.ndarray, now: float,
+            velocity: tuple[float, float], speed: float, tolerance: float) -> bool:
+    """One cycle of the last bit to a goal that was reached: the navigator's stop (0.5 m rule)
+    or step aside if it has one, else the goal alone as the path. True once the robot rests
+    at the goal (:meth:`_Commander.rests_at`)."""
+    if step.stopped or step.evasive:
+        commander.update(step, pose, now, velocity)
+        return False
+    commander.update(NavStep((0.0, 0.0), np.array([goal]), None, False, False), pose, now)
+    return commander.rests_at(goal, pose, speed, now, tolerance)
+
+
 # ---------------------------------------------------------------------------------------------
 # Status line
 
@@ -883,15 +895,16 @@ def run_live(
 
             if cfg.finish_on_goal and (goal_time is not None or navigator.finished):
                 # The robot drives the last bit to the goal itself (a path ending there: the
-                # one it follows, or the goal alone) and stops there; then the run ends.
+                # one it follows, or the goal alone) and stops there; then the run ends. The
+                # 0.5 m rule and the steps aside still hold on the way.
                 if settle_since is None:
                     settle_since = mono
                 if goal is None:
                     commander.halt("explored")
                     at_rest = state["speed"] < 0.05
                 else:
-                    commander.update(NavStep((0.0, 0.0), np.array([goal]), None, False, False), pose, mono)
-                    at_rest = commander.rests_at(goal, pose, state["speed"], mono, nav_cfg.goal_tolerance)
+                    at_rest = _settle(commander, step, goal, pose, mono, (float(velocity[0]), float(velocity[1])),
+                                      state["speed"], nav_cfg.goal_tolerance)
                 if at_rest or mono - settle_since > 5.0:
                     summary.reason = "goal" if goal_time is not None else "explored"
                     break
