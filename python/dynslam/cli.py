@@ -149,18 +149,13 @@ def _cmd_slam(args: argparse.Namespace) -> int:
     }
     if args.map is not None:
         from dynslam.mapping import build_map
-        from dynslam.maps import write_ieee1873, write_png, write_ros_map
+        from dynslam.maps import write_map_files
 
         # The scans SLAM kept, at their optimised poses: no second read of the log.
         grid, stats = build_map(slam.taken, run["poses"], remove_dynamic=True)
-        prefix = Path(args.map)
-        if prefix.parent != Path(""):
-            prefix.parent.mkdir(parents=True, exist_ok=True)
-        pgm, yaml = write_ros_map(prefix, grid)
-        xml = write_ieee1873(prefix.with_name(prefix.name + ".xml"), grid)
-        png = write_png(prefix.with_name(prefix.name + ".png"), grid)
+        files = write_map_files(args.map, grid)
         summary["map"] = {
-            "files": [str(pgm), str(yaml), str(xml), str(png)],
+            "files": [str(f) for f in files],
             "excluded_beams": stats.excluded_beams,
             "shape": list(grid.shape),
         }

@@ -658,20 +658,15 @@ class _Recorder:
 
 
 def _write_map(prefix: Path, grid: Any) -> list[str]:
-    """The loop's map as ROS, IEEE 1873 and PNG files; an error is logged, not raised (the
-    robot is stopped already and the summary must still come)."""
-    from dynslam.maps import write_ieee1873, write_png, write_ros_map
+    """The loop's map in every format (:func:`dynslam.maps.write_map_files`); an error is
+    logged, not raised (the robot is stopped already and the summary must still come)."""
+    from dynslam.maps import write_map_files
 
     try:
-        if prefix.parent != Path(""):
-            prefix.parent.mkdir(parents=True, exist_ok=True)
-        pgm, yaml = write_ros_map(prefix, grid)
-        xml = write_ieee1873(prefix.with_name(prefix.name + ".xml"), grid)
-        png = write_png(prefix.with_name(prefix.name + ".png"), grid)
+        return [str(f) for f in write_map_files(prefix, grid)]
     except (OSError, DynslamError) as e:
         log.error("map not written to %s: %s", prefix, e)
         return []
-    return [str(pgm), str(yaml), str(xml), str(png)]
 
 
 def _percentile_ms(values: list[float], q: float) -> float | None:
@@ -841,13 +836,14 @@ def run_live(
             poses_t.append((stamp, pose.copy()))
             t_old, p_old = poses_t[0]
             velocity = (pose[:2] - p_old[:2]) / (stamp - t_old) if stamp - t_old > 1e-3 else np.zeros(2)
+            measured = (float(velocity[0]), float(velocity[1]))
             step = navigator.step(pose, velocity, objects, tracks, stamp)
             reached = goal is not None and math.dist(pose[:2], goal) <= nav_cfg.goal_tolerance
             if reached and goal_time is None:
                 goal_time = mono - t_start
                 log.info("goal reached at %.1f s", goal_time)
             if goal_time is None and not navigator.finished:
-                commander.update(step, pose, mono, (float(velocity[0]), float(velocity[1])))
+                commander.update(step, pose, mono, measured)
                 # Commit to the step aside the robot was sent, not the one chosen this cycle:
                 # the radio passes about one velocity every half second.
                 navigator.executing_evasive = commander.executing_velocity()
@@ -903,8 +899,8 @@ def run_live(
                     commander.halt("explored")
                     at_rest = state["speed"] < 0.05
                 else:
-                    at_rest = _settle(commander, step, goal, pose, mono, (float(velocity[0]), float(velocity[1])),
-                                      state["speed"], nav_cfg.goal_tolerance)
+                    at_rest = _settle(commander, step, goal, pose, mono, measured, state["speed"],
+                                      nav_cfg.goal_tolerance)
                 if at_rest or mono - settle_since > 5.0:
                     summary.reason = "goal" if goal_time is not None else "explored"
                     break

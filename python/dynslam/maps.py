@@ -100,6 +100,7 @@ __all__ = [
     "read_ieee1873",
     "read_ros_map",
     "write_ieee1873",
+    "write_map_files",
     "write_png",
     "write_ros_map",
 ]
@@ -730,3 +731,15 @@ def write_png(path: str | Path, grid_or_arrays: Any, *, scale: int = 1) -> Path:
     path = Path(path)
     path.write_bytes(png)
     return path
+
+
+def write_map_files(prefix: str | Path, grid_or_arrays: Any) -> list[Path]:
+    """Write the map in every format: ``PREFIX.pgm`` + ``PREFIX.yaml`` (ROS), ``PREFIX.xml``
+    (IEEE 1873) and ``PREFIX.png``, making ``PREFIX``'s folder if need be; returns the four paths."""
+    prefix = Path(prefix)
+    if prefix.parent != Path(""):
+        prefix.parent.mkdir(parents=True, exist_ok=True)
+    pgm, yaml = write_ros_map(prefix, grid_or_arrays)
+    xml = write_ieee1873(prefix.with_name(prefix.name + ".xml"), grid_or_arrays)
+    png = write_png(prefix.with_name(prefix.name + ".png"), grid_or_arrays)
+    return [pgm, yaml, xml, png]

@@ -383,10 +383,7 @@ class CommandLink:
             self._last_tx = now  # try again a heartbeat period later
 
     def _fail(self, p: Pending, why: str, preempted: bool = False) -> None:
-        if preempted:
-            self.stats.preempted += 1
-        else:
-            self.stats.failed += 1
+        self._count_dropped(preempted)
         if why == "refused":
             self.stats.refused += 1
         if isinstance(p.message, (Velocity, Waypoints, Stop)):
@@ -399,12 +396,15 @@ class CommandLink:
                         and q.message.path_id == p.message.path_id]
                 for q in rest:
                     self._queue.remove(q)
-                    if preempted:
-                        self.stats.preempted += 1
-                    else:
-                        self.stats.failed += 1
+                    self._count_dropped(preempted)
                     q._finish(False, "an earlier chunk of the path failed")
         p._finish(False, why)
+
+    def _count_dropped(self, preempted: bool) -> None:
+        if preempted:
+            self.stats.preempted += 1
+        else:
+            self.stats.failed += 1
 
     def _complete(self, p: Pending, result: Ack | Status, now: float) -> None:
         self._inflight = None
