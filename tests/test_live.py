@@ -508,6 +508,14 @@ def test_command_line_arguments(key_file: Path) -> None:
         live_run(bad)
 
 
+@pytest.mark.parametrize("bad", [math.nan, -0.1, math.inf])
+def test_a_bad_stale_stop_change_is_an_error_naming_it(key_file: Path, bad: float) -> None:
+    cfg = LiveConfig(radio_url="lorasim://t-bad?side=host", key_file=key_file, goal=(1.0, 1.0), stale_stop_change=bad,
+                     **QUIET)
+    with pytest.raises(DynslamError, match="stale_stop_change"):
+        run_live(cfg)
+
+
 def test_unreachable_lidar_ends_the_run_with_an_error(key_file: Path) -> None:
     lorasim.reset("t-nolidar")
     cfg = LiveConfig(lidar_host="127.0.0.1", lidar_port=1, radio_url="lorasim://t-nolidar?side=host",

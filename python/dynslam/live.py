@@ -704,6 +704,8 @@ def run_live(
     goal = None if cfg.goal is None else (float(cfg.goal[0]), float(cfg.goal[1]))
     if goal is not None and not all(math.isfinite(v) for v in goal):
         raise DynslamError(f"goal must be finite, got {cfg.goal}")
+    if cfg.stale_stop_change is not None and not (math.isfinite(cfg.stale_stop_change) and cfg.stale_stop_change >= 0):
+        raise DynslamError(f"stale_stop_change must be None or a finite speed >= 0 (m/s), got {cfg.stale_stop_change}")
     if not 1 <= cfg.max_waypoints <= 9 * 256:
         raise DynslamError(f"max_waypoints must be 1..2304, got {cfg.max_waypoints}")
     stop_event = stop_event or threading.Event()
