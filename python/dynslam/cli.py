@@ -74,9 +74,19 @@ def _cmd_detect(args: argparse.Namespace) -> int:
             yield scan
 
     records: list[dict] = []
+    used: list[tuple[float, np.ndarray]] = []
+
+    def collect(scan, objects) -> None:
+        records.extend(o.to_record() for o in objects)
+        used.append((float(scan.stamp), np.asarray(scan.pose, dtype=np.float64)))
+
     progress = tqdm(scans(), desc=f"detect {dataset.name}", unit="scan", disable=args.quiet or None)
-    run = detect_log(progress, config, on_objects=lambda _s, objs: records.extend(o.to_record() for o in objs))
+    run = detect_log(progress, config, on_objects=collect)
     write_detections(args.out, records)
+    if args.poses_out is not None:
+        from dynslam.slam_eval import write_poses
+
+        write_poses(args.poses_out, np.array([t for t, _ in used]), np.array([p for _, p in used]).reshape(-1, 3))
     print(json.dumps(run.summary()))
     return 0
 
@@ -88,6 +98,7 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam") ->
     stamps and optimised poses, with timing."""
     import time
 
+    import numpy as np
     from tqdm import tqdm
 
     from dynslam.datasets import open_dataset
@@ -122,6 +133,13 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam") ->
     if not kept or first_stamp is None or last is None:
         raise DynslamError(f"{log}: no scans")
     stamps, poses = slam.trajectory_arrays()
+    anchor = _first_log_pose(log)
+    if anchor is not None:
+        # SLAM's frame starts at [0 0 0]; anchored at the log's first pose, detections, maps and
+        # labels of one log share the log's frame.
+        from dynslam.navigation import compose
+
+        poses = np.array([compose(anchor, p) for p in poses]).reshape(-1, 3)
     return {
         "slam": slam,
         "kept": kept,
@@ -131,6 +149,17 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam") ->
         "seconds": seconds,
         "duration": float(last - first_stamp),
     }
+
+
+def _first_log_pose(log: Path) -> np.ndarray | None:
+    """The laser pose of the log's first scan, or None when the log has none."""
+    import numpy as np
+
+    from dynslam.datasets import open_dataset
+
+    for scan in open_dataset(log):
+        return None if scan.pose is None else np.asarray(scan.pose, dtype=np.float64)
+    return None
 
 
 def _cmd_slam(args: argparse.Namespace) -> int:
@@ -313,6 +342,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--literal", action="store_true", help="the paper's method exactly")
     p.add_argument("--config", type=Path, help="detector parameters (TOML)")
     p.add_argument("--out", type=Path, required=True, help="detections, JSON Lines")
+    p.add_argument(
+        "--poses-out", type=Path, metavar="FILE",
+        help="also write the laser pose each scan was detected at (stamp x y theta)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_detect)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from dynslam.datasets.base import Dataset, ReadStats
 from dynslam.datasets.carmen import CarmenDataset, RobotLaser1Writer, flaser_angle_step, write_robotlaser1
 from dynslam.datasets.npz import FORMAT_TAG, RecordingDataset, write_recording
-from dynslam.datasets.rosbag import RosbagDataset
+from dynslam.datasets.rosbag import PersonLabel, RosbagDataset, read_person_labels, unpacked_bag
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError
 
@@ -21,10 +21,13 @@ __all__ = [
     "ReadStats",
     "RecordingDataset",
     "RobotLaser1Writer",
+    "PersonLabel",
     "RosbagDataset",
     "Scan",
     "flaser_angle_step",
     "open_dataset",
+    "read_person_labels",
+    "unpacked_bag",
     "write_recording",
     "write_robotlaser1",
 ]
@@ -34,7 +37,8 @@ def open_dataset(path: str | Path, **options: object) -> Dataset:
     """The reader for the log at ``path``, given ``options`` (keyword arguments of that reader).
 
     - ``.npz``: :class:`RecordingDataset`, dynslam's own recordings;
-    - ``.bag``: :class:`RosbagDataset` (ROS 1);
+    - ``.bag``: :class:`RosbagDataset` (ROS 1); ``.zip`` holding one ``.bag``: the same, unpacked
+      once into the cache folder (:func:`unpacked_bag`);
     - a directory holding ``metadata.yaml``, or a ``.db3``/``.mcap`` file: :class:`RosbagDataset`
       (ROS 2);
     - anything else (``.log``, ``.clf``, ``.gz``, ``.txt``, ...): :class:`CarmenDataset`.
@@ -54,6 +58,6 @@ def open_dataset(path: str | Path, **options: object) -> Dataset:
     suffix = path.suffix.lower()
     if suffix == ".npz":
         return RecordingDataset(path, **options)  # type: ignore[arg-type]
-    if suffix in (".bag", ".db3", ".mcap"):
+    if suffix in (".bag", ".db3", ".mcap", ".zip"):
         return RosbagDataset(path, **options)  # type: ignore[arg-type]
     return CarmenDataset(path, **options)  # type: ignore[arg-type]

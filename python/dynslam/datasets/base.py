@@ -13,7 +13,7 @@ from dynslam.errors import DynslamError
 __all__ = ["Dataset", "ReadStats"]
 
 # Suffixes dropped from a file name to form a dataset's short name.
-_NAME_SUFFIXES = (".gz", ".log", ".clf", ".txt", ".bag", ".npz", ".db3", ".mcap")
+_NAME_SUFFIXES = (".zip", ".gz", ".log", ".clf", ".txt", ".bag", ".npz", ".db3", ".mcap")
 
 
 @dataclass

@@ -5,9 +5,14 @@ Bags are read with ``rosbags.highlevel.AnyReader``, so no ROS installation is ne
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 import struct
+import tempfile
+import zipfile
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +26,7 @@ from dynslam.datasets.base import Dataset
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
 
-__all__ = ["RosbagDataset"]
+__all__ = ["PersonLabel", "RosbagDataset", "read_person_labels", "unpacked_bag"]
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -65,6 +70,55 @@ def _stamp(header: object, bag_time_ns: int) -> float:
 def _frame(name: str) -> str:
     """A TF frame name without the leading slash that ROS 1 tolerated."""
     return name.lstrip("/")
+
+
+def _cache_root() -> Path:
+    """Where zipped bags are unpacked: ``$DYNSLAM_CACHE``, else the user's cache folder."""
+    explicit = os.environ.get("DYNSLAM_CACHE")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "dynslam"
+
+
+def unpacked_bag(path: str | Path) -> Path:
+    """The ROS 1 bag inside the zip file ``path``, unpacked once into the cache folder.
+
+    Published bags often come zipped; a bag must be seekable, so it is unpacked, never read in
+    place. The unpacked copy is keyed by the zip's name, size and modification time, written under
+    a temporary name and renamed when complete, so an interrupted unpack never leaves a half bag
+    that a later run would trust. The zip must hold exactly one ``.bag``.
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bags = [m for m in archive.infolist() if m.filename.endswith(".bag") and not m.is_dir()]
+            if len(bags) != 1:
+                names = ", ".join(m.filename for m in bags) or "none"
+                raise LogFormatError(path, None, f"expected one .bag in the zip, found {names}")
+            member = bags[0]
+            stat = path.stat()
+            key = hashlib.sha256(
+                f"{path.resolve()}|{stat.st_size}|{stat.st_mtime_ns}|{member.filename}|{member.CRC}".encode()
+            ).hexdigest()[:16]
+            target = _cache_root() / "bags" / key / Path(member.filename).name
+            if target.is_file() and target.stat().st_size == member.file_size:
+                return target
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".part")
+            try:
+                with os.fdopen(fd, "wb") as out, archive.open(member) as src:
+                    while chunk := src.read(1 << 20):
+                        out.write(chunk)
+                os.replace(tmp, target)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+            return target
+    except zipfile.BadZipFile as err:
+        raise LogFormatError(path, None, f"not a readable zip file: {err}") from err
+    except OSError as err:
+        raise DynslamError(f"{path}: cannot unpack the bag: {err}") from err
 
 
 def _interpolate_pose(times: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
@@ -134,6 +188,8 @@ class RosbagDataset(Dataset):
 
     def _bag_path(self) -> Path:
         path = self.path
+        if path.is_file() and path.suffix == ".zip":
+            return unpacked_bag(path)
         if path.is_file() and path.suffix == ".bag":
             return path
         if path.is_file() and (
@@ -143,8 +199,8 @@ class RosbagDataset(Dataset):
         if path.is_dir() and (path / "metadata.yaml").is_file():
             return path
         raise DynslamError(
-            f"{self.path}: not a ROS bag (expected a ROS 1 .bag file or a ROS 2 bag directory "
-            "with metadata.yaml)"
+            f"{self.path}: not a ROS bag (expected a ROS 1 .bag file, a .bag.zip, or a ROS 2 bag "
+            "directory with metadata.yaml)"
         )
 
     def _fail(self, message: str) -> LogFormatError:
@@ -279,3 +335,49 @@ class RosbagDataset(Dataset):
                         np.array([t.translation.x, t.translation.y, _yaw(t.rotation)]),
                     )
         return parents
+
+
+@dataclass(frozen=True)
+class PersonLabel:
+    """One hand-clicked person position of a labelled bag."""
+
+    #: Bag time of the label message (s).
+    stamp: float
+    #: The person's id.
+    person: int
+    #: Position in the sensor (laser) frame of the scan it was clicked in (m).
+    x: float
+    y: float
+
+
+def read_person_labels(path: str | Path, topic: str = "/ground_truth_people_tracks") -> list[PersonLabel]:
+    """The person labels on ``topic`` of a ROS 1 bag (or .bag.zip), in time order.
+
+    The messages need ``id`` and ``pose.position`` (``leg_tracker/msg/Person``, whose definition
+    the annotated bags carry). The positions are in the laser frame, as clicked; the stamp is the
+    bag time, which matches the clicked scan's time within a few tens of milliseconds.
+    """
+    path = Path(path)
+    bag_path = unpacked_bag(path) if path.suffix == ".zip" else path
+    labels: list[PersonLabel] = []
+    try:
+        with AnyReader([bag_path]) as bag:
+            connections = [c for c in bag.connections if c.topic == topic]
+            if not connections:
+                raise LogFormatError(path, None, f"no topic {topic!r} with person labels")
+            for connection, bag_time, raw in bag.messages(connections=connections):
+                msg = bag.deserialize(raw, connection.msgtype)
+                try:
+                    position = msg.pose.position
+                    label = PersonLabel(bag_time * 1e-9, int(msg.id), float(position.x), float(position.y))
+                except AttributeError as err:
+                    raise LogFormatError(
+                        path, None, f"{topic}: {connection.msgtype} has no id and pose.position ({err})"
+                    ) from err
+                if not (math.isfinite(label.x) and math.isfinite(label.y)):
+                    raise LogFormatError(path, None, f"{topic}: label at {label.stamp:.3f} s is not finite")
+                labels.append(label)
+    except _BAG_ERRORS as err:
+        raise LogFormatError(path, None, f"cannot read bag: {err}") from err
+    labels.sort(key=lambda label: label.stamp)
+    return labels

@@ -1,0 +1,280 @@
+"""Detection on real recordings: the yardstick for every perception or SLAM change.
+
+Runs ``dynslam detect`` (as a user would, in a subprocess) on the real logs in
+``../shared/data/`` and prints one table:
+
+- ``obj/100``: objects reported per 100 scans;
+- ``static/100``: of those, objects on something that stays put, per 100 scans. Label-free
+  (:mod:`dynslam.persistence`): the object's 0.3 m surroundings hold returns in at least half of
+  the scans within 5 s before and after it. Nobody walks through the same 0.3 m for 5 s, so these
+  are false objects whatever labels say; a log with nobody in it should score 0;
+- ``recall``/``prec*``: on ``people-moving-robot.bag.zip``, against the 153 clicked person
+  positions (``/ground_truth_people_tracks``, in the laser frame; the clicked people who meet the
+  static rule themselves, standing people, are left out of recall). A person counts as found when
+  an object of the same scan lies within 0.5 m. ``prec*`` is the share of objects in clicked scans
+  within 0.5 m of a clicked person: the labels are sparse (many people in a scan were never
+  clicked), so it understates precision;
+- ``F1``: on ``people-stationary-robot.bag`` (``--poses fixed``) against the truth that
+  ``dynslam label`` derives from a per-beam background model, scored by ``dynslam eval``.
+
+A second table maps ``people-moving-robot.bag.zip`` with ``dynslam slam --map``: the share of
+valid beams excluded as dynamic, the occupied cells, and the share of the structure cells (hit
+by returns in at least 10 scans at SLAM's poses, cells within 0.5 m of a clicked person aside)
+that the map marks occupied within one cell, with removal and without.
+
+    python benches/detection_real.py [--literal] [--only NAME] [--config detector.toml] [--json]
+
+Figures and their commit go in ``benches/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dynslam.datasets import open_dataset, read_person_labels
+from dynslam.evaluation import evaluate, load_detections
+from dynslam.mapping import build_map
+from dynslam.maps import read_ros_map
+from dynslam.navigation import compose
+from dynslam.persistence import PosedPoints, persistent_places, structure_cells, structure_coverage
+from dynslam.slam_eval import read_poses
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+MOVING = "people-moving-robot.bag.zip"
+STATIONARY = "people-stationary-robot.bag"
+#: Radius (m) within which an object finds a clicked person.
+LABEL_RADIUS = 0.5
+#: Seconds within which a label's bag time matches a scan's stamp.
+LABEL_TIME = 0.05
+
+# (log, --poses, extra flags): the logs of the issue, each with its own poses and with SLAM's.
+RUNS = [
+    (MOVING, "log", []),
+    (MOVING, "slam", []),
+    ("fr079-corrected.log.gz", "log", []),
+    ("fr079-corrected.log.gz", "slam", ["--no-log-poses"]),
+    ("csail-robotlaser1.log", "log", []),
+    ("csail-robotlaser1.log", "slam", ["--no-log-poses"]),
+    ("intel-corrected.log.gz", "log", []),
+    (STATIONARY, "fixed", []),
+]
+
+
+@dataclass
+class Row:
+    """One line of the detection table."""
+
+    log: str
+    poses: str
+    scans: int
+    objects: int
+    static: int
+    recall: float | None = None
+    precision_lower: float | None = None
+    f1: float | None = None
+    ms_per_cycle: float = 0.0
+    seconds: float = 0.0
+
+    def cells(self) -> list[str]:
+        per100 = lambda n: f"{100.0 * n / max(self.scans, 1):.1f}"  # noqa: E731
+        opt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+        return [
+            self.log, self.poses, str(self.scans), per100(self.objects), per100(self.static),
+            opt(self.recall), opt(self.precision_lower), opt(self.f1),
+            f"{self.ms_per_cycle:.2f}", f"{self.seconds:.0f}",
+        ]
+
+
+HEADER = ["log", "poses", "scans", "obj/100", "static/100", "recall", "prec*", "F1", "ms/scan", "s"]
+
+
+def _dynslam(*args: str) -> dict:
+    """Runs the CLI; returns its last line as JSON."""
+    out = subprocess.run(
+        [sys.executable, "-m", "dynslam.cli", *args, "--quiet"], check=True, capture_output=True, text=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _posed(log: Path, poses_file: Path) -> tuple[list, np.ndarray, PosedPoints]:
+    """The log's scans at the poses detection used (matched by stamp): scans, poses, points."""
+    stamps, poses = read_poses(poses_file)
+    table = {float(s): p for s, p in zip(stamps, poses)}
+    scans, used = [], []
+    for scan in open_dataset(log):
+        pose = table.get(float(scan.stamp))
+        if pose is not None:
+            scans.append(scan)
+            used.append(pose)
+    return scans, np.array(used).reshape(-1, 3), PosedPoints.from_scans(scans, used)
+
+
+def _label_scores(
+    log: Path, scans: list, poses: np.ndarray, posed: PosedPoints, detections: list
+) -> tuple[float, float, int]:
+    """Recall on the clicked moving people, the lower bound of precision, and the number of
+    clicked people left out as static."""
+    labels = read_person_labels(log)
+    stamps = posed.stamps
+    by_scan: dict[int, list[np.ndarray]] = {}
+    glob, when = [], []
+    for label in labels:
+        k = int(np.argmin(np.abs(stamps - label.stamp)))
+        if abs(stamps[k] - label.stamp) > LABEL_TIME:
+            continue
+        g = compose(poses[k], [label.x, label.y, 0.0])[:2]
+        by_scan.setdefault(k, []).append(g)
+        glob.append(g)
+        when.append(stamps[k])
+    static = persistent_places(posed, np.array(glob), np.array(when)) if glob else np.zeros(0, bool)
+    index_of = {scan.index: k for k, scan in enumerate(scans)}
+    objects_by_scan: dict[int, list[np.ndarray]] = {}
+    for d in detections:
+        k = index_of.get(d.scan)
+        if k is not None:
+            objects_by_scan.setdefault(k, []).append(np.asarray(d.center))
+    found = total = 0
+    near = in_clicked = 0
+    flat = 0
+    for k, people in by_scan.items():
+        objects = objects_by_scan.get(k, [])
+        for g in people:
+            if not static[flat]:
+                total += 1
+                found += any(np.hypot(*(o - g)) <= LABEL_RADIUS for o in objects)
+            flat += 1
+        for o in objects:
+            in_clicked += 1
+            near += any(np.hypot(*(o - g)) <= LABEL_RADIUS for g in people)
+    return found / max(total, 1), near / max(in_clicked, 1), int(static.sum())
+
+
+def run_detection(name: str, poses: str, extra: list[str], tmp: Path, common: list[str]) -> Row:
+    log = DATA / name
+    det = tmp / f"{name}.{poses}.jsonl"
+    used = tmp / f"{name}.{poses}.poses"
+    t0 = time.perf_counter()
+    summary = _dynslam("detect", str(log), "--poses", poses, *extra, *common, "--out", str(det), "--poses-out", str(used))
+    seconds = time.perf_counter() - t0
+    detections = load_detections(det)
+    scans, pose_rows, posed = _posed(log, used)
+    static = persistent_places(
+        posed, np.array([d.center for d in detections]).reshape(-1, 2), np.array([d.stamp for d in detections])
+    )
+    row = Row(name, poses, summary["scans"], len(detections), int(static.sum()),
+              ms_per_cycle=summary["ms_per_cycle"], seconds=seconds)
+    if name == MOVING:
+        row.recall, row.precision_lower, _ = _label_scores(log, scans, pose_rows, posed, detections)
+    if name == STATIONARY:
+        truth = tmp / "stationary.truth.json"
+        if not truth.exists():
+            _dynslam("label", str(log), "--out", str(truth))
+        row.f1 = evaluate(det, truth).f1
+    return row
+
+
+@dataclass
+class MapRow:
+    """The map of the moving-robot bag, with and without removal of dynamic returns."""
+
+    valid_beams: int
+    excluded_beams: int
+    occupied_cells: int
+    structure_cells: int
+    coverage: float
+    occupied_cells_plain: int
+    coverage_plain: float
+
+
+def run_map(tmp: Path) -> MapRow:
+    log = DATA / MOVING
+    prefix = tmp / "moving-map"
+    poses_file = tmp / "moving-map.poses"
+    summary = _dynslam("slam", str(log), "--out", str(poses_file), "--map", str(prefix))
+    scans, pose_rows, posed = _posed(log, poses_file)
+    arrays = read_ros_map(prefix.with_suffix(".yaml"))
+    resolution, origin = arrays.resolution, arrays.origin
+    cells = structure_cells(posed, resolution, min_scans=10)
+    # People's tracks aside: cells near a clicked person are not structure.
+    stamps = posed.stamps
+    reach = int(np.ceil(LABEL_RADIUS / resolution))
+    for label in read_person_labels(log):
+        k = int(np.argmin(np.abs(stamps - label.stamp)))
+        if abs(stamps[k] - label.stamp) > LABEL_TIME:
+            continue
+        gx, gy = compose(pose_rows[k], [label.x, label.y, 0.0])[:2]
+        cx, cy = int(np.floor(gx / resolution)), int(np.floor(gy / resolution))
+        for dx in range(-reach, reach + 1):
+            for dy in range(-reach, reach + 1):
+                if (dx * dx + dy * dy) * resolution**2 <= LABEL_RADIUS**2:
+                    cells.discard((cx + dx, cy + dy))
+    occupied = arrays.classes == 100
+    plain, _ = build_map(scans, pose_rows, resolution=resolution, remove_dynamic=False)
+    plain_occupied = plain.classify() == 100
+    valid = sum(int(np.count_nonzero(s.valid)) for s in scans)
+    return MapRow(
+        valid_beams=valid,
+        excluded_beams=int(summary["map"]["excluded_beams"]),
+        occupied_cells=int(occupied.sum()),
+        structure_cells=len(cells),
+        coverage=structure_coverage(cells, occupied, origin[:2], resolution),
+        occupied_cells_plain=int(plain_occupied.sum()),
+        coverage_plain=structure_coverage(cells, plain_occupied, plain.origin, resolution),
+    )
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731
+    return "\n".join([line(header), "|" + "|".join("-" * (w + 2) for w in widths) + "|", *map(line, rows)])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--literal", action="store_true", help="the paper's method")
+    parser.add_argument("--config", type=Path, help="detector parameters (TOML)")
+    parser.add_argument("--only", help="run only the logs whose name contains this")
+    parser.add_argument("--no-map", action="store_true", help="leave out the map table")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    args = parser.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"no real logs at {DATA}", file=sys.stderr)
+        return 2
+    common = (["--literal"] if args.literal else []) + (["--config", str(args.config)] if args.config else [])
+    rows: list[Row] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, poses, extra in RUNS:
+            if args.only and args.only not in name:
+                continue
+            rows.append(run_detection(name, poses, extra, Path(tmp), common))
+            print(" | ".join(rows[-1].cells()), file=sys.stderr, flush=True)
+        print(_table(HEADER, [r.cells() for r in rows]))
+        map_row = None
+        if not args.no_map and not args.literal and (not args.only or args.only in MOVING):
+            map_row = run_map(Path(tmp))
+            m = map_row
+            print()
+            print(_table(
+                ["map of " + MOVING, "excluded beams", "occupied cells", "structure cells", "structure kept"],
+                [
+                    ["with removal", f"{m.excluded_beams} of {m.valid_beams} ({100 * m.excluded_beams / m.valid_beams:.1f} %)",
+                     str(m.occupied_cells), str(m.structure_cells), f"{100 * m.coverage:.1f} %"],
+                    ["without removal", "0", str(m.occupied_cells_plain), str(m.structure_cells), f"{100 * m.coverage_plain:.1f} %"],
+                ],
+            ))
+        if args.json:
+            print(json.dumps({"rows": [asdict(r) for r in rows], "map": None if map_row is None else asdict(map_row)}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
