@@ -258,3 +258,105 @@ def test_people_and_carts_give_way_to_a_robot_in_their_way_unless_oblivious(kind
     assert closest(False) < 0.2
     with pytest.raises(DynslamError, match="robot_radius"):
         _core.Simulator.scenario("demo-hall", 0).set_give_way(-1.0)
+
+
+def test_noise_defaults_to_ideal_and_can_be_overridden(tmp_path: Path) -> None:
+    # Every built-in stays ideal unless asked (the default is flipped elsewhere, later).
+    for name in SCENARIOS:
+        assert sim.load_simulator(name).noise == "ideal"
+        assert sim.load_simulator(name, noise="realistic").noise == "realistic"
+    world = tmp_path / "corridor.toml"
+    world.write_text(WORLD.replace("step_deg = 1.0", 'step_deg = 1.0\nnoise = "realistic"'))
+    assert sim.load_simulator(world).noise == "realistic"
+    # Overridden back to ideal, the world's scans are those of the same world without the key.
+    plain = tmp_path / "plain.toml"
+    plain.write_text(WORLD)
+    a, b = sim.load_simulator(world, seed=2, noise="ideal"), sim.load_simulator(plain, seed=2)
+    for _ in range(4):
+        sa, sb = a.next_scan(), b.next_scan()
+        assert sa is not None and sb is not None
+        np.testing.assert_array_equal(sa.ranges, sb.ranges)
+        assert sa.logged_pose == sa.pose
+    # Realistic scans differ from ideal ones but keep the movers and every beam valid or absent.
+    real = sim.load_simulator("busy-hall", seed=2, noise="realistic")
+    ideal = sim.load_simulator("busy-hall", seed=2)
+    s, t = real.next_scan(), ideal.next_scan()
+    assert s is not None and t is not None
+    assert not np.array_equal(s.ranges, t.ranges)
+    assert [m["pose"] for m in s.movers] == [m["pose"] for m in t.movers]
+    assert np.all(np.isfinite(s.ranges))
+    assert np.all((s.ranges == real.range_max) == (s.labels == -2))
+    for bad in ("Realistic", "noisy", ""):
+        with pytest.raises(DynslamError, match="noise"):
+            sim.load_simulator("busy-hall", noise=bad)
+    bad_world = tmp_path / "bad.toml"
+    bad_world.write_text(WORLD.replace("step_deg = 1.0", 'step_deg = 1.0\nnoise = "fuzzy"'))
+    with pytest.raises(DynslamError, match=r"(?s)bad\.toml.*line 7.*noise = \"fuzzy\".*realistic"):
+        sim.load_simulator(bad_world)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def test_realistic_log_poses_drift_like_odometry_and_the_truth_keeps_the_true_pose(
+    tmp_path: Path,
+) -> None:
+    run = sim.simulate("busy-hall", tmp_path, seed=5, noise="realistic")
+    assert run.noise == "realistic"
+    truth = load(run)
+    assert truth["lidar"]["noise"] == truth["world"]["lidar"]["noise"] == "realistic"
+    scans = list(open_dataset(run.log_path))
+    logged = np.asarray([s.pose for s in scans])
+    true = np.asarray([r["pose"] for r in truth["scans"]])
+    recorded = np.asarray([r["logged_pose"] for r in truth["scans"]])
+    np.testing.assert_allclose(logged, recorded, atol=1e-9)
+    # The truth file's poses are the simulator's true ones, those of the ideal run of the seed.
+    ideal = load(sim.simulate("busy-hall", tmp_path / "ideal", seed=5))
+    np.testing.assert_allclose(true, np.asarray([r["pose"] for r in ideal["scans"]]), atol=1e-12)
+    # The first scan's logged pose is the truth; then they part, by more the further it drove.
+    np.testing.assert_allclose(logged[0], true[0], atol=1e-9)
+    error = np.hypot(*(logged[:, :2] - true[:, :2]).T)
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(true[:, :2], axis=0).T))])
+    assert error[-1] > 0.01 and np.max(np.abs(_wrap(logged[:, 2] - true[:, 2]))) > 1e-4
+    assert error[-1] < 0.15 * travelled[-1]
+    assert np.mean(error[len(error) // 2 :]) > np.mean(error[1 : len(error) // 4])
+    # The log's odometry (ROBOTLASER1's robot pose) is the same drifting pose.
+    np.testing.assert_allclose([s.odometry for s in scans], logged, atol=1e-9)
+    # The ideal run's log holds the true poses.
+    np.testing.assert_allclose(
+        [s.pose for s in open_dataset(tmp_path / "ideal" / "busy-hall.clf")], true, atol=1e-9
+    )
+
+
+def test_a_stationary_sensor_logs_its_true_pose_in_realistic_mode(tmp_path: Path) -> None:
+    run = sim.simulate("stationary-walker", tmp_path, seed=1, noise="realistic")
+    truth = load(run)
+    for scan, record in zip(open_dataset(run.log_path), truth["scans"]):
+        np.testing.assert_allclose(scan.pose, record["pose"], atol=1e-12)
+
+
+def test_cli_noise_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from dynslam.cli import main
+
+    args = ["sim", "moving-sensor", "--quiet", "--out"]
+    assert main([*args, str(tmp_path / "r"), "--noise", "realistic"]) == 0
+    assert "realistic lidar" in capsys.readouterr().out
+    assert main([*args, str(tmp_path / "i")]) == 0
+    assert "ideal lidar" in capsys.readouterr().out
+    real = json.loads((tmp_path / "r" / "moving-sensor.truth.json").read_text())
+    ideal = json.loads((tmp_path / "i" / "moving-sensor.truth.json").read_text())
+    assert (real["lidar"]["noise"], ideal["lidar"]["noise"]) == ("realistic", "ideal")
+    assert [s["pose"] for s in real["scans"]] == [s["pose"] for s in ideal["scans"]]
+    logs = [(tmp_path / d / "moving-sensor.clf").read_bytes() for d in ("r", "i")]
+    assert logs[0] != logs[1]
+    # The flag overrides a world file's choice too.
+    world = tmp_path / "corridor.toml"
+    world.write_text(WORLD.replace("step_deg = 1.0", 'step_deg = 1.0\nnoise = "realistic"'))
+    assert main(["sim", str(world), "--out", str(tmp_path / "w"), "--noise", "ideal", "--quiet"]) == 0
+    written = json.loads((tmp_path / "w" / "corridor.truth.json").read_text())
+    assert written["lidar"]["noise"] == "ideal"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sim", "moving-sensor", "--out", str(tmp_path), "--noise", "fuzzy"])
+    assert exit_info.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err

@@ -33,7 +33,12 @@ class SimScan:
     @property
     def stamp(self) -> float: ...
     @property
-    def pose(self) -> tuple[float, float, float]: ...
+    def pose(self) -> tuple[float, float, float]:
+        """The true laser pose (x, y, theta)."""
+    @property
+    def logged_pose(self) -> tuple[float, float, float]:
+        """The laser pose as logged: drifting like odometry with the "realistic" noise model,
+        the true pose with "ideal"; the first scan's is the true pose."""
     @property
     def ranges(self) -> npt.NDArray[np.float64]: ...
     @property
@@ -47,11 +52,15 @@ class Simulator:
     """A scenario's world, movers and lidar; produces scans with ground truth."""
 
     @staticmethod
-    def scenario(name: str, seed: int = 0) -> Simulator: ...
+    def scenario(name: str, seed: int = 0, noise: str | None = None) -> Simulator:
+        """The built-in scenario; noise ("ideal" or "realistic") overrides its lidar noise model."""
     @staticmethod
-    def from_toml(text: str, source: str, seed: int = 0) -> Simulator: ...
+    def from_toml(text: str, source: str, seed: int = 0, noise: str | None = None) -> Simulator: ...
     @staticmethod
-    def from_json(text: str, source: str, seed: int = 0) -> Simulator: ...
+    def from_json(text: str, source: str, seed: int = 0, noise: str | None = None) -> Simulator: ...
+    @property
+    def noise(self) -> str:
+        """The lidar noise model: "ideal" or "realistic"."""
     @property
     def name(self) -> str: ...
     @property

@@ -21,8 +21,13 @@ def _cmd_sim(args: argparse.Namespace) -> int:
             description = sim.load_simulator(name).description
             print(f"{name:20s} {description}")
         return 0
-    run = sim.simulate(args.scenario, args.out, seed=args.seed, progress=not args.quiet)
-    print(f"scenario {run.scenario} (seed {run.seed}): {run.scans} scans of {run.beams} beams")
+    run = sim.simulate(
+        args.scenario, args.out, seed=args.seed, progress=not args.quiet, noise=args.noise
+    )
+    print(
+        f"scenario {run.scenario} (seed {run.seed}, {run.noise} lidar): "
+        f"{run.scans} scans of {run.beams} beams"
+    )
     print(f"  scored mover sightings: {run.counted_mover_scans}")
     print(f"  log:   {run.log_path}")
     print(f"  truth: {run.truth_path}")
@@ -322,6 +327,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=Path, default=Path("dynslam-out"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="random seed (runs are reproducible)")
+    p.add_argument(
+        "--noise",
+        choices=("ideal", "realistic"),
+        default=None,
+        help="lidar noise model, overriding the world's [lidar] noise: 'ideal' (exact geometry and "
+        "poses) or 'realistic' (range- and incidence-dependent noise, mixed pixels, jitter, "
+        "reflectivity dropouts, log poses that drift like odometry)",
+    )
     p.add_argument("--list", action="store_true", help="list the built-in scenarios")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sim)

@@ -19,6 +19,7 @@ from dynslam.errors import DynslamError
 
 __all__ = [
     "DEFAULT_SCENARIO",
+    "NOISE_MODELS",
     "TRUTH_FORMAT",
     "SimRun",
     "load_simulator",
@@ -31,6 +32,10 @@ __all__ = [
 DEFAULT_SCENARIO: str = _core.DEFAULT_SCENARIO
 #: Format tag of the ground-truth files.
 TRUTH_FORMAT = "dynslam-truth/1"
+#: The lidar noise models a world's ``[lidar] noise`` (or the ``noise=`` override) may name:
+#: ``ideal`` (exact geometry and poses, the default) and ``realistic`` (range noise growing with
+#: range and incidence, mixed pixels, jitter, reflectivity dropouts, drifting logged poses).
+NOISE_MODELS: tuple[str, ...] = ("ideal", "realistic")
 
 
 def scenario_names() -> list[str]:
@@ -38,10 +43,18 @@ def scenario_names() -> list[str]:
     return list(_core.scenario_names())
 
 
-def load_simulator(scenario: str | Path, seed: int = 0) -> _core.Simulator:
-    """A simulator for a built-in scenario name or a world file (``.toml`` or ``.json``)."""
+def load_simulator(
+    scenario: str | Path, seed: int = 0, noise: str | None = None
+) -> _core.Simulator:
+    """A simulator for a built-in scenario name or a world file (``.toml`` or ``.json``).
+
+    ``noise`` (``"ideal"`` or ``"realistic"``) overrides the world's ``[lidar] noise``; ``None``
+    keeps it (``ideal`` unless the world says otherwise).
+    """
     if seed < 0:
         raise DynslamError(f"seed must be >= 0, got {seed}")
+    if noise is not None and noise not in NOISE_MODELS:
+        raise DynslamError(f"noise must be one of {', '.join(NOISE_MODELS)}, got {noise!r}")
     path = Path(scenario)
     if path.suffix.lower() in (".toml", ".json"):
         try:
@@ -49,31 +62,35 @@ def load_simulator(scenario: str | Path, seed: int = 0) -> _core.Simulator:
         except OSError as e:
             raise DynslamError(f"{path}: cannot read world file: {e.strerror}") from e
         if path.suffix.lower() == ".toml":
-            return _core.Simulator.from_toml(text, str(path), seed)
-        return _core.Simulator.from_json(text, str(path), seed)
-    return _core.Simulator.scenario(str(scenario), seed)
+            return _core.Simulator.from_toml(text, str(path), seed, noise)
+        return _core.Simulator.from_json(text, str(path), seed, noise)
+    return _core.Simulator.scenario(str(scenario), seed, noise)
 
 
 def to_scan(sim: _core.Simulator, s: _core.SimScan, angles: np.ndarray) -> Scan:
-    """A simulated scan as a :class:`Scan` (the pose is the exact laser pose)."""
+    """A simulated scan as a :class:`Scan`, with the pose a robot would log: the exact laser
+    pose with the ideal noise model, one that drifts like wheel odometry with the realistic one
+    (the true pose is in :func:`truth_record`)."""
     return Scan(
         ranges=s.ranges,
         angles=angles,
         stamp=s.stamp,
         range_min=sim.range_min,
         range_max=sim.range_max,
-        pose=np.asarray(s.pose),
+        pose=np.asarray(s.logged_pose),
         index=s.index,
         origin=f"{sim.name}#{s.index}",
     )
 
 
 def truth_record(s: _core.SimScan) -> dict:
-    """The ground truth of one scan, as stored in the truth file."""
+    """The ground truth of one scan, as stored in the truth file: ``pose`` is the true laser
+    pose, ``logged_pose`` the one the log holds (they differ with the realistic noise model)."""
     return {
         "scan": s.index,
         "stamp": s.stamp,
         "pose": list(s.pose),
+        "logged_pose": list(s.logged_pose),
         "labels": s.labels.tolist(),
         "movers": s.movers,
     }
@@ -91,6 +108,8 @@ class SimRun:
     beams: int
     #: Scans and movers counted by the scoring rule (moving > 0.2 m/s, >= 5 beams), summed.
     counted_mover_scans: int
+    #: The lidar noise model simulated: "ideal" or "realistic".
+    noise: str = "ideal"
 
 
 def iter_scans(sim: _core.Simulator) -> Iterator[tuple[Scan, _core.SimScan]]:
@@ -105,9 +124,15 @@ def simulate(
     out_dir: str | Path = ".",
     seed: int = 0,
     progress: bool = False,
+    noise: str | None = None,
 ) -> SimRun:
-    """Runs a scenario; writes ``NAME.clf`` (CARMEN ROBOTLASER1) and ``NAME.truth.json``."""
-    sim = load_simulator(scenario, seed)
+    """Runs a scenario; writes ``NAME.clf`` (CARMEN ROBOTLASER1) and ``NAME.truth.json``.
+
+    ``noise`` overrides the world's lidar noise model (see :func:`load_simulator`). The log's
+    poses are the logged ones (drifting odometry with ``realistic``), the truth file's the true
+    ones.
+    """
+    sim = load_simulator(scenario, seed, noise)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / f"{sim.name}.clf"
@@ -141,6 +166,7 @@ def simulate(
             "range_max": sim.range_max,
             "rate_hz": sim.rate_hz,
             "scan_interval": sim.interval,
+            "noise": sim.noise,
         },
         "movers": [
             {"id": i, "kind": m["kind"], "name": m.get("name", ""), "body": m.get("body", "legs")}
@@ -158,4 +184,5 @@ def simulate(
         scans=len(records),
         beams=len(sim.angles),
         counted_mover_scans=counted,
+        noise=sim.noise,
     )

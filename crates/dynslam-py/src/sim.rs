@@ -1,6 +1,6 @@
 //! Bindings of the simulator.
 
-use dynslam_core::sim::{scenarios, MoverState, ScenarioSpec, SimScan, Simulator};
+use dynslam_core::sim::{scenarios, MoverState, NoiseModel, ScenarioSpec, SimScan, Simulator};
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -13,30 +13,46 @@ pub struct PySimulator {
     inner: Simulator,
 }
 
+/// A simulator of `spec` with its noise model replaced by `noise` ("ideal" or "realistic") when
+/// given.
+fn build(spec: ScenarioSpec, seed: u64, noise: Option<&str>) -> PyResult<PySimulator> {
+    let spec = match noise {
+        Some(name) => spec.with_noise(NoiseModel::parse(name, "noise").map_err(to_py_err)?),
+        None => spec,
+    };
+    Ok(PySimulator { inner: Simulator::new(spec, seed).map_err(to_py_err)? })
+}
+
 #[pymethods]
 impl PySimulator {
-    /// The built-in scenario `name` with `seed`.
+    /// The built-in scenario `name` with `seed`; `noise` ("ideal" or "realistic") overrides the
+    /// scenario's lidar noise model.
     #[staticmethod]
-    #[pyo3(signature = (name, seed = 0))]
-    fn scenario(name: &str, seed: u64) -> PyResult<Self> {
-        let spec = scenarios::get(name).map_err(to_py_err)?;
-        Ok(Self { inner: Simulator::new(spec, seed).map_err(to_py_err)? })
+    #[pyo3(signature = (name, seed = 0, noise = None))]
+    fn scenario(name: &str, seed: u64, noise: Option<&str>) -> PyResult<Self> {
+        build(scenarios::get(name).map_err(to_py_err)?, seed, noise)
     }
 
-    /// A scenario from TOML text; `source` names it in error messages.
+    /// A scenario from TOML text; `source` names it in error messages; `noise` overrides the
+    /// world file's `lidar.noise`.
     #[staticmethod]
-    #[pyo3(signature = (text, source, seed = 0))]
-    fn from_toml(text: &str, source: &str, seed: u64) -> PyResult<Self> {
-        let spec = ScenarioSpec::from_toml(text, source).map_err(to_py_err)?;
-        Ok(Self { inner: Simulator::new(spec, seed).map_err(to_py_err)? })
+    #[pyo3(signature = (text, source, seed = 0, noise = None))]
+    fn from_toml(text: &str, source: &str, seed: u64, noise: Option<&str>) -> PyResult<Self> {
+        build(ScenarioSpec::from_toml(text, source).map_err(to_py_err)?, seed, noise)
     }
 
-    /// A scenario from JSON text; `source` names it in error messages.
+    /// A scenario from JSON text; `source` names it in error messages; `noise` overrides the
+    /// description's `lidar.noise`.
     #[staticmethod]
-    #[pyo3(signature = (text, source, seed = 0))]
-    fn from_json(text: &str, source: &str, seed: u64) -> PyResult<Self> {
-        let spec = ScenarioSpec::from_json(text, source).map_err(to_py_err)?;
-        Ok(Self { inner: Simulator::new(spec, seed).map_err(to_py_err)? })
+    #[pyo3(signature = (text, source, seed = 0, noise = None))]
+    fn from_json(text: &str, source: &str, seed: u64, noise: Option<&str>) -> PyResult<Self> {
+        build(ScenarioSpec::from_json(text, source).map_err(to_py_err)?, seed, noise)
+    }
+
+    /// The lidar's noise model: "ideal" or "realistic".
+    #[getter]
+    fn noise(&self) -> &'static str {
+        self.inner.noise().as_str()
     }
 
     /// Scenario name.
@@ -193,10 +209,18 @@ impl PySimScan {
         self.scan.stamp
     }
 
-    /// Laser pose (x, y, theta).
+    /// Laser pose (x, y, theta): the truth.
     #[getter]
     fn pose(&self) -> (f64, f64, f64) {
         let p = self.scan.pose;
+        (p.x, p.y, p.theta)
+    }
+
+    /// Laser pose (x, y, theta) as the robot logs it: drifting like wheel odometry with the
+    /// realistic noise model, the true pose with the ideal one.
+    #[getter]
+    fn logged_pose(&self) -> (f64, f64, f64) {
+        let p = self.scan.logged_pose;
         (p.x, p.y, p.theta)
     }
 

@@ -9,10 +9,12 @@ pub mod lidar;
 pub mod mover;
 pub mod path;
 pub mod raycast;
+pub mod realistic;
 pub mod scenarios;
 pub mod simulator;
 pub mod spec;
 
 pub use lidar::Lidar;
 pub use simulator::{MoverState, SimScan, Simulator, LABEL_NO_RETURN, LABEL_SPURIOUS, LABEL_STATIC};
-pub use spec::ScenarioSpec;
+pub use realistic::{OdometryModel, RealisticModel};
+pub use spec::{NoiseModel, ScenarioSpec};

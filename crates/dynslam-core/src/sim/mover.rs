@@ -381,6 +381,7 @@ mod tests {
             size: [1.0, 1.0],
             wander: 0.0,
             jitter: 0.0,
+            reflectivity: None,
         }
     }
 

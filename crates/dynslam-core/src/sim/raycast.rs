@@ -1,7 +1,7 @@
 //! The ray caster: the nearest surface along a beam, found with parry2d's ray queries.
 
 use nalgebra::{Isometry2, Point2, Vector2};
-use parry2d_f64::query::{Ray, RayCast};
+use parry2d_f64::query::{Ray, RayCast, RayIntersection};
 use parry2d_f64::shape::{Ball, Cuboid, Segment};
 
 /// A shape in its own frame.
@@ -50,7 +50,13 @@ pub struct Obstacle {
     pub shape: Shape,
     /// What a hit on it means.
     pub surface: Surface,
+    /// Diffuse reflectance 0..1 at the lidar's wavelength (used by the realistic noise model).
+    pub reflectivity: f64,
 }
+
+/// Reflectance of a surface the world file gives none for: painted walls and shelves, about
+/// mid-grey (an engineering choice; painted surfaces range from ~0.1 to ~0.9 in the near infrared).
+pub const DEFAULT_REFLECTIVITY: f64 = 0.5;
 
 /// The nearest hit of a ray.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,7 +67,37 @@ pub struct Hit {
     pub obstacle: usize,
 }
 
+/// The nearest hit of a ray with the surface normal there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalHit {
+    /// Distance from the ray's origin (the direction is a unit vector).
+    pub range: f64,
+    /// Index of the obstacle that was hit.
+    pub obstacle: usize,
+    /// Unit normal of the surface at the hit (zero when the origin is inside a solid shape).
+    pub normal: Vector2<f64>,
+}
+
 impl Obstacle {
+    /// A shape at `placement` standing for `surface`, of the default reflectivity.
+    pub fn new(placement: Isometry2<f64>, shape: Shape, surface: Surface) -> Self {
+        Self { placement, shape, surface, reflectivity: DEFAULT_REFLECTIVITY }
+    }
+
+    /// The same obstacle with another reflectivity.
+    pub fn with_reflectivity(self, reflectivity: f64) -> Self {
+        Self { reflectivity, ..self }
+    }
+
+    /// The hit of the ray on this obstacle within `max_range`, with the normal there.
+    pub fn cast_with_normal(&self, ray: &Ray, max_range: f64) -> Option<RayIntersection> {
+        match self.shape {
+            Shape::Segment(a, b) => Segment::new(a, b).cast_ray_and_get_normal(&self.placement, ray, max_range, true),
+            Shape::Ball(r) => Ball::new(r).cast_ray_and_get_normal(&self.placement, ray, max_range, true),
+            Shape::Cuboid(h) => Cuboid::new(h).cast_ray_and_get_normal(&self.placement, ray, max_range, true),
+        }
+    }
+
     /// Distance along the ray to this obstacle, if it is hit within `max_range`.
     /// Solid shapes report 0 when the origin is inside them.
     pub fn cast(&self, ray: &Ray, max_range: f64) -> Option<f64> {
@@ -136,20 +172,43 @@ pub fn nearest_hit(
     best
 }
 
+/// Like [`nearest_hit`], with the surface normal at the hit (for the angle of incidence).
+pub fn nearest_hit_with_normal(
+    obstacles: &[Obstacle],
+    origin: Point2<f64>,
+    dir: Vector2<f64>,
+    max_range: f64,
+    skip: Option<usize>,
+) -> Option<NormalHit> {
+    let ray = Ray::new(origin, dir);
+    let mut best: Option<NormalHit> = None;
+    let mut limit = max_range;
+    for (i, o) in obstacles.iter().enumerate() {
+        if Some(i) == skip {
+            continue;
+        }
+        if let Some(hit) = o.cast_with_normal(&ray, limit) {
+            if best.is_none_or(|b| hit.time_of_impact < b.range) {
+                let n = hit.normal;
+                let normal = if n.norm() > 0.0 && n.iter().all(|v| v.is_finite()) { n / n.norm() } else { Vector2::zeros() };
+                best = Some(NormalHit { range: hit.time_of_impact, obstacle: i, normal });
+                limit = hit.time_of_impact;
+            }
+        }
+    }
+    best
+}
+
 /// The segments of a polyline as static or glass obstacles.
 pub fn polyline(points: &[[f64; 2]], closed: bool, surface: Surface) -> Vec<Obstacle> {
     let pts: Vec<Point2<f64>> = points.iter().map(|p| Point2::new(p[0], p[1])).collect();
     let mut out: Vec<Obstacle> = pts
         .windows(2)
-        .map(|w| Obstacle {
-            placement: Isometry2::identity(),
-            shape: Shape::Segment(w[0], w[1]),
-            surface,
-        })
+        .map(|w| Obstacle::new(Isometry2::identity(), Shape::Segment(w[0], w[1]), surface))
         .collect();
     if closed && pts.len() > 2 {
         if let (Some(&first), Some(&last)) = (pts.first(), pts.last()) {
-            out.push(Obstacle { placement: Isometry2::identity(), shape: Shape::Segment(last, first), surface });
+            out.push(Obstacle::new(Isometry2::identity(), Shape::Segment(last, first), surface));
         }
     }
     out
@@ -179,11 +238,7 @@ mod tests {
         assert_eq!(range(&w, [0.0, 0.0], 90.0), None);
         assert_eq!(range(&w, [0.0, 0.0], 180.0), None);
 
-        let ball = [Obstacle {
-            placement: Isometry2::translation(3.0, 0.0),
-            shape: Shape::Ball(0.5),
-            surface: Surface::Mover(0),
-        }];
+        let ball = [Obstacle::new(Isometry2::translation(3.0, 0.0), Shape::Ball(0.5), Surface::Mover(0))];
         assert!((range(&ball, [0.0, 0.0], 0.0).unwrap() - 2.5).abs() < 1e-12);
         // Tangent-ish beam: sin(a) = 0.5/3 just grazes the circle.
         let graze = (0.5f64 / 3.0).asin().to_degrees();
@@ -191,11 +246,11 @@ mod tests {
         assert_eq!(range(&ball, [0.0, 0.0], graze + 0.5), None);
 
         // A box of half extents (1, 0.5) rotated by 90° at (0, 4): its near face is at y = 3.
-        let boxed = [Obstacle {
-            placement: Isometry2::new(Vector2::new(0.0, 4.0), std::f64::consts::FRAC_PI_2),
-            shape: Shape::Cuboid(Vector2::new(1.0, 0.5)),
-            surface: Surface::Static,
-        }];
+        let boxed = [Obstacle::new(
+            Isometry2::new(Vector2::new(0.0, 4.0), std::f64::consts::FRAC_PI_2),
+            Shape::Cuboid(Vector2::new(1.0, 0.5)),
+            Surface::Static,
+        )];
         assert!((range(&boxed, [0.0, 0.0], 90.0).unwrap() - 3.0).abs() < 1e-12);
     }
 
@@ -207,6 +262,19 @@ mod tests {
         let hit = nearest_hit(&w, Point2::origin(), Vector2::x(), 100.0, Some(1)).unwrap();
         assert_eq!((hit.obstacle, hit.range), (0, 2.0));
         assert!(nearest_hit(&w, Point2::origin(), Vector2::x(), 0.5, None).is_none());
+    }
+
+    #[test]
+    fn normal_hits_agree_with_plain_hits_and_give_the_incidence() {
+        let w = [wall([2.0, -5.0], [2.0, 5.0])];
+        let a = 60f64.to_radians();
+        let dir = Vector2::new(a.cos(), a.sin());
+        let plain = nearest_hit(&w, Point2::origin(), dir, 100.0, None).expect("hit");
+        let hit = nearest_hit_with_normal(&w, Point2::origin(), dir, 100.0, None).expect("hit");
+        assert!((hit.range - plain.range).abs() < 1e-12 && hit.obstacle == plain.obstacle);
+        let incidence = dir.dot(&hit.normal).abs().acos().to_degrees();
+        assert!((incidence - 60.0).abs() < 1e-9, "{incidence}");
+        assert!(nearest_hit_with_normal(&w, Point2::origin(), -dir, 100.0, None).is_none());
     }
 
     fn star_polygon() -> impl Strategy<Value = Vec<[f64; 2]>> {

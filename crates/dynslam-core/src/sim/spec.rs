@@ -44,6 +44,43 @@ pub struct ScenarioSpec {
     pub movers: Vec<MoverSpec>,
 }
 
+/// How faithful to a real scanner the simulated lidar is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseModel {
+    /// Exact geometry and poses, Gaussian range noise of `noise_std`, independent dropouts of
+    /// `dropout`: the simulator as it always was (the same scans for the same seed).
+    #[default]
+    Ideal,
+    /// A real scanner's faults on top (see [`crate::sim::realistic`]): range noise that grows
+    /// with range and incidence, mixed pixels at depth edges, angular jitter, dropouts that depend
+    /// on reflectivity, range and incidence, intermittent glass, and logged poses that drift like
+    /// wheel odometry. `noise_std` is not used (the model has its own); `dropout` stays the floor
+    /// of the dropout probability.
+    Realistic,
+}
+
+impl NoiseModel {
+    /// Both models, by name.
+    pub const ALL: [NoiseModel; 2] = [NoiseModel::Ideal, NoiseModel::Realistic];
+
+    /// The name used in world files and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            NoiseModel::Ideal => "ideal",
+            NoiseModel::Realistic => "realistic",
+        }
+    }
+
+    /// The model called `name` (`ideal` or `realistic`); the error names `field`.
+    pub fn parse(name: &str, field: &str) -> Result<Self> {
+        Self::ALL.into_iter().find(|m| m.as_str() == name).ok_or_else(|| CoreError::Config {
+            source_name: field.to_string(),
+            message: format!("unknown noise model {name:?}; expected \"ideal\" or \"realistic\""),
+        })
+    }
+}
+
 /// The lidar model; the defaults are the SICK LD-OEM 1000 at 10 Hz, 360° at 0.5°.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -62,6 +99,8 @@ pub struct LidarSpec {
     pub noise_std: f64,
     /// Probability that a beam returns nothing.
     pub dropout: f64,
+    /// `"ideal"` (the default) or `"realistic"` (see [`NoiseModel`]).
+    pub noise: NoiseModel,
 }
 
 impl Default for LidarSpec {
@@ -74,6 +113,7 @@ impl Default for LidarSpec {
             range_max: 30.0,
             noise_std: 0.01,
             dropout: 0.002,
+            noise: NoiseModel::Ideal,
         }
     }
 }
@@ -90,13 +130,23 @@ pub struct SensorSpec {
     pub speed: f64,
     /// Heading relative to the path's tangent (radians); the sensor faces along the path.
     pub heading_offset: f64,
+    /// A polygon [[x, y], ...] in the laser frame (metres, x forward): a part of the robot's own
+    /// body that the lidar sees, at close range in every scan, moving with the sensor. Its returns
+    /// are labelled static structure. Empty (the default) for none. The laser must lie outside it.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub body: Vec<[f64; 2]>,
 }
 
 impl Default for SensorSpec {
     fn default() -> Self {
-        Self { pose: [0.0; 3], path: Vec::new(), speed: 0.0, heading_offset: 0.0 }
+        Self { pose: [0.0; 3], path: Vec::new(), speed: 0.0, heading_offset: 0.0, body: Vec::new() }
     }
 }
+
+/// Reflectivity fields: the diffuse reflectance (0..1, 0.9 for white paper, 0.05 for black
+/// cloth) of a surface at the lidar's wavelength. Used by the realistic model only (dark surfaces
+/// drop out sooner); `None` for the model's default for that kind of surface.
+pub type Reflectivity = Option<f64>;
 
 /// An opaque wall.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -107,6 +157,9 @@ pub struct WallSpec {
     /// Whether the last point joins the first.
     #[serde(default)]
     pub closed: bool,
+    /// Diffuse reflectance 0..1 (see [`Reflectivity`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflectivity: Reflectivity,
 }
 
 /// A round obstacle.
@@ -117,6 +170,9 @@ pub struct CircleSpec {
     pub center: [f64; 2],
     /// Radius in metres.
     pub radius: f64,
+    /// Diffuse reflectance 0..1 (see [`Reflectivity`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflectivity: Reflectivity,
 }
 
 /// A rectangular obstacle.
@@ -130,6 +186,9 @@ pub struct BoxSpec {
     /// Rotation in degrees.
     #[serde(default)]
     pub angle_deg: f64,
+    /// Diffuse reflectance 0..1 (see [`Reflectivity`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflectivity: Reflectivity,
 }
 
 /// A glass pane: a beam that meets it passes through with `pass_prob`, comes back as a spurious
@@ -235,6 +294,9 @@ pub struct MoverSpec {
     /// How far (metres) the seed may move each interior waypoint.
     #[serde(default = "default_jitter")]
     pub jitter: f64,
+    /// Diffuse reflectance 0..1 of clothes or paint (see [`Reflectivity`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflectivity: Reflectivity,
 }
 
 fn default_cart_size() -> [f64; 2] {
@@ -262,6 +324,13 @@ impl ScenarioSpec {
     /// The description as JSON (for the truth file).
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).unwrap_or_default()
+    }
+
+    /// The same scenario with the lidar's noise model replaced (a per-run override of the world
+    /// file's `lidar.noise`).
+    pub fn with_noise(mut self, noise: NoiseModel) -> Self {
+        self.lidar.noise = noise;
+        self
     }
 
     /// The seconds between recorded scans.
@@ -292,18 +361,22 @@ impl ScenarioSpec {
         check.points("sensor.path", &self.sensor.path, 0)?;
         check.range("sensor.speed", self.sensor.speed, 0.0, 5.0)?;
         check.finite("sensor.heading_offset", self.sensor.heading_offset)?;
+        check.body("sensor.body", &self.sensor.body)?;
         for (i, w) in self.walls.iter().enumerate() {
             check.points(&format!("walls[{i}].points"), &w.points, 2)?;
+            check.reflectivity(&format!("walls[{i}].reflectivity"), w.reflectivity)?;
         }
         for (i, c) in self.circles.iter().enumerate() {
             check.points(&format!("circles[{i}].center"), &[c.center], 1)?;
             check.range(&format!("circles[{i}].radius"), c.radius, 1e-3, 100.0)?;
+            check.reflectivity(&format!("circles[{i}].reflectivity"), c.reflectivity)?;
         }
         for (i, b) in self.boxes.iter().enumerate() {
             check.points(&format!("boxes[{i}].center"), &[b.center], 1)?;
             check.range(&format!("boxes[{i}].size[0]"), b.size[0], 1e-3, 1000.0)?;
             check.range(&format!("boxes[{i}].size[1]"), b.size[1], 1e-3, 1000.0)?;
             check.finite(&format!("boxes[{i}].angle_deg"), b.angle_deg)?;
+            check.reflectivity(&format!("boxes[{i}].reflectivity"), b.reflectivity)?;
         }
         for (i, g) in self.glass.iter().enumerate() {
             check.points(&format!("glass[{i}].points"), &g.points, 2)?;
@@ -329,6 +402,7 @@ impl ScenarioSpec {
             check.range(&format!("{name}.jitter"), m.jitter, 0.0, 2.0)?;
             check.range(&format!("{name}.size[0]"), m.size[0], 0.05, 20.0)?;
             check.range(&format!("{name}.size[1]"), m.size[1], 0.05, 20.0)?;
+            check.reflectivity(&format!("{name}.reflectivity"), m.reflectivity)?;
         }
         Ok(())
     }
@@ -359,6 +433,32 @@ impl Checker<'_> {
         Ok(())
     }
 
+    fn reflectivity(&self, field: &str, v: Reflectivity) -> Result<()> {
+        v.map_or(Ok(()), |v| self.range(field, v, 0.0, 1.0))
+    }
+
+    /// A body polygon: none, or at least 3 finite points within 5 m of the laser, which must not
+    /// lie inside it (every beam would end on the robot).
+    fn body(&self, field: &str, points: &[[f64; 2]]) -> Result<()> {
+        if points.is_empty() {
+            return Ok(());
+        }
+        self.points(field, points, 3)?;
+        for (i, p) in points.iter().enumerate() {
+            let r = p[0].hypot(p[1]);
+            if r > 5.0 {
+                return Err(world_err(self.source, format!("{field}[{i}] is {r} m from the laser; at most 5 m")));
+            }
+        }
+        if polygon_contains_origin(points) {
+            return Err(world_err(
+                self.source,
+                format!("{field}: the laser (the origin of the laser frame) lies inside the body polygon"),
+            ));
+        }
+        Ok(())
+    }
+
     fn points(&self, field: &str, points: &[[f64; 2]], min: usize) -> Result<()> {
         if points.len() < min {
             return Err(world_err(
@@ -372,6 +472,28 @@ impl Checker<'_> {
         }
         Ok(())
     }
+}
+
+/// Whether (0, 0) lies inside the closed polygon (even-odd rule, a point on an edge counts).
+fn polygon_contains_origin(points: &[[f64; 2]]) -> bool {
+    let mut inside = false;
+    let n = points.len();
+    for i in 0..n {
+        let (a, b) = (points[i], points[(i + 1) % n]);
+        // On the edge: collinear with it and between its ends.
+        let cross = a[0] * b[1] - a[1] * b[0];
+        let dot = a[0] * b[0] + a[1] * b[1];
+        if cross.abs() < 1e-12 && dot <= 0.0 {
+            return true;
+        }
+        if (a[1] > 0.0) != (b[1] > 0.0) {
+            let x = a[0] + (0.0 - a[1]) * (b[0] - a[0]) / (b[1] - a[1]);
+            if x > 0.0 {
+                inside = !inside;
+            }
+        }
+    }
+    inside
 }
 
 #[cfg(test)]
@@ -401,5 +523,52 @@ mod tests {
         let text = r#"{"name": "g", "scans": 2, "glass": [{"points": [[0,0],[1,0]], "pass_prob": 0.9, "reflect_prob": 0.2}]}"#;
         let msg = ScenarioSpec::from_json(text, "g.json").expect_err("sum > 1").to_string();
         assert!(msg.contains("glass[0]"), "{msg}");
+    }
+
+    #[test]
+    fn noise_model_defaults_to_ideal_and_is_named_in_errors() {
+        let spec = ScenarioSpec::from_toml("name = \"a\"\nscans = 3\n", "t.toml").expect("parses");
+        assert_eq!(spec.lidar.noise, NoiseModel::Ideal);
+        let spec = ScenarioSpec::from_toml("name = \"a\"\nscans = 3\n[lidar]\nnoise = \"realistic\"\n", "t.toml")
+            .expect("parses");
+        assert_eq!(spec.lidar.noise, NoiseModel::Realistic);
+        assert_eq!(spec.clone().with_noise(NoiseModel::Ideal).lidar.noise, NoiseModel::Ideal);
+        // It survives the round trip through the truth file's JSON.
+        assert_eq!(ScenarioSpec::from_json(&spec.to_json(), "j").expect("json").lidar.noise, NoiseModel::Realistic);
+        let msg = ScenarioSpec::from_toml("name = \"a\"\nscans = 3\n[lidar]\nnoise = \"fuzzy\"\n", "t.toml")
+            .expect_err("unknown model")
+            .to_string();
+        assert!(msg.contains("t.toml") && msg.contains("noise") && msg.contains("realistic"), "{msg}");
+        assert_eq!(NoiseModel::parse("realistic", "noise").expect("known"), NoiseModel::Realistic);
+        let msg = NoiseModel::parse("Realistic", "--noise").expect_err("case matters").to_string();
+        assert!(msg.contains("--noise") && msg.contains("Realistic"), "{msg}");
+    }
+
+    #[test]
+    fn reflectivity_and_body_are_checked() {
+        let base = "name = \"a\"\nscans = 3\n";
+        let bright = format!("{base}[[walls]]\npoints = [[0.0, 0.0], [1.0, 0.0]]\nreflectivity = 1.5\n");
+        let msg = ScenarioSpec::from_toml(&bright, "w").expect_err("too bright").to_string();
+        assert!(msg.contains("walls[0].reflectivity"), "{msg}");
+        let msg = ScenarioSpec::from_toml(
+            &format!("{base}[[movers]]\nkind = \"person\"\npath = [[0.0, 0.0]]\nreflectivity = nan\n"),
+            "w",
+        )
+        .expect_err("nan")
+        .to_string();
+        assert!(msg.contains("movers[0].reflectivity"), "{msg}");
+        let ok = format!("{base}[sensor]\nbody = [[0.2, 0.1], [0.3, 0.1], [0.3, 0.2]]\n");
+        assert_eq!(ScenarioSpec::from_toml(&ok, "w").expect("valid").sensor.body.len(), 3);
+        for (body, what) in [
+            ("[[0.2, 0.1], [0.3, 0.1]]", "at least 3"),
+            ("[[-0.2, -0.2], [0.2, -0.2], [0.2, 0.2], [-0.2, 0.2]]", "inside"),
+            ("[[0.0, 0.0], [0.2, 0.0], [0.2, 0.2]]", "inside"),
+            ("[[9.0, 0.0], [9.2, 0.0], [9.2, 0.2]]", "5 m"),
+        ] {
+            let msg = ScenarioSpec::from_toml(&format!("{base}[sensor]\nbody = {body}\n"), "w")
+                .expect_err(what)
+                .to_string();
+            assert!(msg.contains("sensor.body") && msg.contains(what), "{body}: {msg}");
+        }
     }
 }
