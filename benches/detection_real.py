@@ -9,9 +9,11 @@ Runs ``dynslam detect`` (as a user would, in a subprocess) on the real logs in
   the scans within 5 s before and after it. Nobody walks through the same 0.3 m for 5 s, so these
   are false objects whatever labels say; a log with nobody in it should score 0;
 - ``recall``/``prec*``: on ``people-moving-robot.bag.zip``, against the 153 clicked person
-  positions (``/ground_truth_people_tracks``, in the laser frame; the clicked people who meet the
-  static rule themselves, standing people, are left out of recall). A person counts as found when
-  an object of the same scan lies within 0.5 m. ``prec*`` is the share of objects in clicked scans
+  positions (``/ground_truth_people_tracks``, in the laser frame, matched to scans by bag time).
+  Recall counts the clicks of moving people: those whose other clicks within 2 s show them going
+  at 0.3 m/s or more (a lone click: not static by the rule above); the bag also has people who
+  stand and chat, which a detector of moving objects must not report. A person counts as found
+  when an object of the same scan lies within 0.5 m. ``prec*`` is the share of objects in clicked scans
   within 0.5 m of a clicked person: the labels are sparse (many people in a scan were never
   clicked), so it understates precision;
 - ``F1``: on ``people-stationary-robot.bag`` (``--poses fixed``) against the truth that
@@ -53,8 +55,9 @@ MOVING = "people-moving-robot.bag.zip"
 STATIONARY = "people-stationary-robot.bag"
 #: Radius (m) within which an object finds a clicked person.
 LABEL_RADIUS = 0.5
-#: Seconds within which a label's bag time matches a scan's stamp.
-LABEL_TIME = 0.05
+#: Seconds within which a label's bag time matches a scan's bag time (the labels of the moving
+#: bag sit about half a scan period, 67 ms, from the scan they were clicked on).
+LABEL_TIME = 0.1
 
 # (log, --poses, extra flags): the logs of the issue, each with its own poses and with SLAM's.
 RUNS = [
@@ -64,7 +67,6 @@ RUNS = [
     ("fr079-corrected.log.gz", "slam", ["--no-log-poses"]),
     ("csail-robotlaser1.log", "log", []),
     ("csail-robotlaser1.log", "slam", ["--no-log-poses"]),
-    ("intel-corrected.log.gz", "log", []),
     (STATIONARY, "fixed", []),
 ]
 
@@ -118,44 +120,71 @@ def _posed(log: Path, poses_file: Path) -> tuple[list, np.ndarray, PosedPoints]:
     return scans, np.array(used).reshape(-1, 3), PosedPoints.from_scans(scans, used)
 
 
+def _scan_bag_times(log: Path) -> np.ndarray:
+    """Bag time (s) of each LaserScan message, in log order: labels are matched by it, since
+    the header stamps of this bag run 60-70 ms behind the bag times."""
+    from rosbags.highlevel import AnyReader
+
+    from dynslam.datasets import unpacked_bag
+
+    with AnyReader([unpacked_bag(log)]) as bag:
+        connections = [c for c in bag.connections if c.topic == "/scan"]
+        return np.array([t * 1e-9 for _c, t, _raw in bag.messages(connections=connections)])
+
+
 def _label_scores(
     log: Path, scans: list, poses: np.ndarray, posed: PosedPoints, detections: list
 ) -> tuple[float, float, int]:
     """Recall on the clicked moving people, the lower bound of precision, and the number of
-    clicked people left out as static."""
+    clicked positions left out of recall as standing people."""
     labels = read_person_labels(log)
-    stamps = posed.stamps
+    stamps = _scan_bag_times(log)[[scan.index for scan in scans]]
     by_scan: dict[int, list[np.ndarray]] = {}
-    glob, when = [], []
+    placed = []  # (scan k, person, global position, stamp)
     for label in labels:
         k = int(np.argmin(np.abs(stamps - label.stamp)))
         if abs(stamps[k] - label.stamp) > LABEL_TIME:
             continue
         g = compose(poses[k], [label.x, label.y, 0.0])[:2]
         by_scan.setdefault(k, []).append(g)
-        glob.append(g)
-        when.append(stamps[k])
-    static = persistent_places(posed, np.array(glob), np.array(when)) if glob else np.zeros(0, bool)
+        placed.append((k, label.person, g, float(posed.stamps[k])))
+    moving = _moving_labels(placed, posed)
     index_of = {scan.index: k for k, scan in enumerate(scans)}
     objects_by_scan: dict[int, list[np.ndarray]] = {}
     for d in detections:
         k = index_of.get(d.scan)
         if k is not None:
             objects_by_scan.setdefault(k, []).append(np.asarray(d.center))
-    found = total = 0
+    found = 0
+    for (k, _person, g, _t), is_moving in zip(placed, moving):
+        if is_moving:
+            found += any(np.hypot(*(o - g)) <= LABEL_RADIUS for o in objects_by_scan.get(k, []))
     near = in_clicked = 0
-    flat = 0
     for k, people in by_scan.items():
-        objects = objects_by_scan.get(k, [])
-        for g in people:
-            if not static[flat]:
-                total += 1
-                found += any(np.hypot(*(o - g)) <= LABEL_RADIUS for o in objects)
-            flat += 1
-        for o in objects:
+        for o in objects_by_scan.get(k, []):
             in_clicked += 1
             near += any(np.hypot(*(o - g)) <= LABEL_RADIUS for g in people)
-    return found / max(total, 1), near / max(in_clicked, 1), int(static.sum())
+    print(f"{int(moving.sum())} of {len(placed)} clicks are of moving people", file=sys.stderr)
+    return found / max(int(moving.sum()), 1), near / max(in_clicked, 1), int((~moving).sum())
+
+
+#: Speed (m/s) from which a clicked person counts as moving.
+MOVING_SPEED = 0.3
+
+
+def _moving_labels(placed: list, posed: PosedPoints) -> np.ndarray:
+    """Whether each clicked person moves: from the click of the same person farthest in time
+    within 2 s, at least 0.5 s away (speed >= MOVING_SPEED, in the global frame; the longest
+    span, so that click jitter counts little); a lone click by the persistence rule."""
+    out = np.zeros(len(placed), dtype=bool)
+    for i, (_k, person, g, t) in enumerate(placed):
+        others = [(abs(t2 - t), g2, t2) for _k2, p2, g2, t2 in placed if p2 == person and 0.5 <= abs(t2 - t) <= 2.0]
+        if others:
+            _dt, g2, t2 = max(others, key=lambda o: o[0])
+            out[i] = np.hypot(*(g2 - g)) / abs(t2 - t) >= MOVING_SPEED
+        else:
+            out[i] = not persistent_places(posed, g.reshape(1, 2), np.array([t]))[0]
+    return out
 
 
 def run_detection(name: str, poses: str, extra: list[str], tmp: Path, common: list[str]) -> Row:
@@ -205,7 +234,7 @@ def run_map(tmp: Path) -> MapRow:
     resolution, origin = arrays.resolution, arrays.origin
     cells = structure_cells(posed, resolution, min_scans=10)
     # People's tracks aside: cells near a clicked person are not structure.
-    stamps = posed.stamps
+    stamps = _scan_bag_times(log)[[scan.index for scan in scans]]
     reach = int(np.ceil(LABEL_RADIUS / resolution))
     for label in read_person_labels(log):
         k = int(np.argmin(np.abs(stamps - label.stamp)))

@@ -108,6 +108,23 @@ class DetectorConfig:
     flicker_blocks: int = 2
     #: Default mode: fewest kept scans that must have seen a moving point's place free.
     min_free_scans: int = 2
+    #: Default mode: largest share of the kept scans that saw a moving point's place that may have
+    #: seen it occupied: a walker holds a place for a few scans, a wall for most of them.
+    static_share: float = 0.3
+    #: Default mode: range standard deviation at zero range (m); LD-OEM 1000 data sheet ±25 mm,
+    #: Hokuyo UTM-30LX characterisations 10-30 mm.
+    range_noise: float = 0.02
+    #: Default mode: growth of the range standard deviation per metre of range (1 %).
+    range_noise_per_m: float = 0.01
+    #: Default mode: position error (m, 1 sigma) between a scan and its comparison scans.
+    pose_noise_xy: float = 0.03
+    #: Default mode: heading error (rad, 1 sigma) between them, and scan skew while turning.
+    pose_noise_theta: float = 0.01
+    #: Default mode: standard deviations of the free-space test's margins.
+    noise_sigmas: float = 3.0
+    #: Default mode: an object is reported once its track is confirmed and has travelled this far
+    #: (m), then for the track's life; wall fragments flicker in place, people walk away. 0: all.
+    min_travel: float = 0.0
     #: Tracking of the detected objects.
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
 

@@ -30,7 +30,7 @@ use crate::geometry::{BeamDirections, Pose2, RangeLimits};
 use crate::matching::{match_segments, MatchParams};
 use crate::roi::BoxIndex;
 use crate::tracking::{Tracker, TrackerConfig};
-use crate::visibility::{Evidence, RangeImage};
+use crate::visibility::{Evidence, Margins, RangeImage};
 
 /// Which method runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -95,6 +95,33 @@ pub struct DetectorConfig {
     /// Default mode: fewest kept scans that must have seen a moving point's place free.
     /// Default 2.
     pub min_free_scans: usize,
+    /// Default mode: largest share of the kept scans that saw a moving point's place that may
+    /// have seen it occupied (see [`Detector::reached`]). A walker occupies a place for a few
+    /// scans of the five seconds kept; a wall, however noisy, for most of them. Default 0.3.
+    pub static_share: f64,
+    /// Default mode: standard deviation (m) of a range at zero range. Default 0.02 (the
+    /// LD-OEM 1000 data sheet gives ±25 mm statistical error; Hokuyo UTM-30LX characterisations
+    /// (Okubo et al. 2009, Pomerleau et al. 2012) 10-30 mm).
+    pub range_noise: f64,
+    /// Default mode: growth (m per m of range) of that standard deviation: beam spot, incidence
+    /// and mixed returns grow with range. Default 0.01 (1 % of range, the accuracy Hokuyo and
+    /// SICK indoor lidars quote beyond 10 m).
+    pub range_noise_per_m: f64,
+    /// Default mode: standard deviation (m) of the position error between a scan and the
+    /// comparison scans (odometry or scan matching over a second or two). Default 0.03.
+    pub pose_noise_xy: f64,
+    /// Default mode: standard deviation (rad) of the heading error between them, and of the
+    /// skew of a scan taken while the robot turns. Default 0.01 (0.6°).
+    pub pose_noise_theta: f64,
+    /// Default mode: standard deviations a return must lie beyond a point for its beam to have
+    /// passed it, and within for it to have hit it (the free-space test's margins). Default 3.
+    pub noise_sigmas: f64,
+    /// Default mode: an object is reported once its track is confirmed and has travelled this
+    /// far (m) from where it began, and from then on for the track's life: noise and pose error
+    /// make wall fragments flicker in place, people walk away. 0 reports every object. Default 0:
+    /// on the moving-robot bag people are seen in under half the scans, their tracks break up,
+    /// and 0.3 m cut recall from 0.44 to 0.05 (static objects from 15 to 5 per 100 scans).
+    pub min_travel: f64,
     /// Tracking of the detected objects.
     pub tracking: TrackerConfig,
 }
@@ -121,6 +148,13 @@ impl Default for DetectorConfig {
             flicker_margin: 0.06,
             flicker_blocks: 2,
             min_free_scans: 2,
+            static_share: 0.3,
+            range_noise: 0.02,
+            range_noise_per_m: 0.01,
+            pose_noise_xy: 0.03,
+            pose_noise_theta: 0.01,
+            noise_sigmas: 3.0,
+            min_travel: 0.0,
             tracking: TrackerConfig::default(),
         }
     }
@@ -159,6 +193,26 @@ impl DetectorConfig {
         positive("match_gate", self.match_gate, 10.0)?;
         positive("flicker_window", self.flicker_window, 600.0)?;
         positive("flicker_margin", self.flicker_margin, 5.0)?;
+        for (field, v) in [
+            ("range_noise", self.range_noise),
+            ("range_noise_per_m", self.range_noise_per_m),
+            ("pose_noise_xy", self.pose_noise_xy),
+            ("pose_noise_theta", self.pose_noise_theta),
+            ("noise_sigmas", self.noise_sigmas),
+        ] {
+            finite(field, v)?;
+            if !(0.0..=10.0).contains(&v) {
+                return Err(CoreError::OutOfRange { field: field.into(), value: v, expected: "in [0, 10]".into() });
+            }
+        }
+        finite("min_travel", self.min_travel)?;
+        if !(0.0..=100.0).contains(&self.min_travel) {
+            return Err(CoreError::OutOfRange { field: "min_travel".into(), value: self.min_travel, expected: "in [0, 100]".into() });
+        }
+        finite("static_share", self.static_share)?;
+        if !(0.0..=1.0).contains(&self.static_share) {
+            return Err(CoreError::OutOfRange { field: "static_share".into(), value: self.static_share, expected: "in [0, 1]".into() });
+        }
         finite("min_fill", self.min_fill)?;
         if !(0.0..=1.0).contains(&self.min_fill) {
             return Err(CoreError::OutOfRange { field: "min_fill".into(), value: self.min_fill, expected: "in [0, 1]".into() });
@@ -307,9 +361,13 @@ impl Detector {
         let ids = self.tracker.update(stamp, &centers)?;
         self.last_stamp = Some(stamp);
         self.moving_beams = moving_beams;
+        let travelled = |t: &crate::tracking::Track| {
+            self.config.mode == Mode::Literal || self.config.min_travel <= 0.0 || (t.confirmed() && t.travel() >= self.config.min_travel)
+        };
         let objects = found
             .into_iter()
             .zip(ids)
+            .filter(|(_, id)| self.tracker.tracks().iter().find(|t| t.id() == *id).is_some_and(travelled))
             .map(|((bbox, points), id)| {
                 let track = self.tracker.tracks().iter().find(|t| t.id() == id);
                 DynamicObject {
@@ -356,31 +414,71 @@ impl Detector {
         }
     }
 
+    /// Margins of the free-space test at range `rho` (m) from the noise model: a beam passed a
+    /// point when it ended `noise_sigmas` standard deviations beyond it (at least
+    /// `free_margin`); it hit the point when it ended within `occupied_sigmas` of them (at least
+    /// `occupied_floor`); and the bearings asked reach as far round as the pose's heading and
+    /// lateral error move the point.
+    fn margins(&self, rho: f64, occupied_sigmas: f64, occupied_floor: f64) -> Margins {
+        let c = &self.config;
+        let range_std = (c.range_noise.powi(2) + (c.range_noise_per_m * rho).powi(2) + c.pose_noise_xy.powi(2)).sqrt();
+        let angle_std = (c.pose_noise_theta.powi(2) + (c.pose_noise_xy / rho.max(0.1)).powi(2)).sqrt();
+        let free = (c.noise_sigmas * range_std).max(c.free_margin);
+        let occupied = (occupied_sigmas * range_std).max(occupied_floor).min(free);
+        Margins { free, occupied, angle: c.noise_sigmas * angle_std }
+    }
+
     /// Whether the history says the place `p` was reached by a mover: newest first, at least
-    /// `min_free_scans` scans saw it free, and after the first of them it was seen occupied in
-    /// fewer than `flicker_blocks` separate runs of scans. More runs mean a place that comes and
-    /// goes (glass, flicker); one earlier run is another person who walked the same line.
-    fn reached(&self, p: &Point2<f64>, margin: f64) -> bool {
-        let mut free = 0;
+    /// `min_free_scans` scans saw it free; after the first of them it was seen occupied in
+    /// fewer than `flicker_blocks` separate runs of scans (more runs mean a place that comes and
+    /// goes: glass, flicker; one earlier run is another person who walked the same line); and
+    /// of the kept scans older than the newest comparison age that saw it, at most
+    /// `static_share` saw it occupied (a wall that noise or a pose error shows free now and then).
+    fn reached(&self, p: &Point2<f64>, now: f64, rho: f64) -> bool {
+        // Tighter than the free margin, so that a wall just behind a person is not the person.
+        let margins = self.margins(rho, 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
+        let recent = 0.5 * self.config.comparison_ages.iter().copied().fold(f64::INFINITY, f64::min);
+        let mut free = 0usize;
+        let mut open = 0usize;
+        let mut occupied = 0usize;
         let mut in_block = false;
         let mut blocks = 0;
         for f in self.history.iter().rev() {
-            match f.image.evidence(p, margin) {
+            let older = now - f.stamp >= recent;
+            match f.image.evidence_around(p, margins) {
                 Evidence::Free => {
                     free += 1;
                     in_block = false;
                 }
-                Evidence::Occupied if free > 0 && !in_block => {
-                    in_block = true;
-                    blocks += 1;
-                    if blocks >= self.config.flicker_blocks {
-                        return false;
+                Evidence::Open => {
+                    open += 1;
+                    in_block = false;
+                }
+                Evidence::Occupied => {
+                    if older {
+                        occupied += 1;
+                    }
+                    if free + open > 0 && !in_block {
+                        in_block = true;
+                        blocks += 1;
+                        if blocks >= self.config.flicker_blocks {
+                            return false;
+                        }
                     }
                 }
                 _ => {}
             }
         }
-        free >= self.config.min_free_scans
+        let seen_free = free + open;
+        if seen_free < self.config.min_free_scans {
+            return false;
+        }
+        // Only beams that returned nothing showed the place free: it must never have returned,
+        // or it is a surface that returns now and then (dark, shiny, glass, grazed).
+        if free < self.config.min_free_scans && occupied > 0 {
+            return false;
+        }
+        (occupied as f64) <= self.config.static_share * (seen_free + occupied) as f64
     }
 
     /// The paper's Algorithm 1 with C, A = the two scans before B.
@@ -432,21 +530,23 @@ impl Detector {
         if comparisons.is_empty() {
             return (Vec::new(), Vec::new());
         }
-        let margin = self.config.free_margin;
+        let origin = b.image.pose().position();
         let evidence: Vec<bool> = b
             .points
             .iter()
             .map(|p| {
+                let rho = (p - origin).norm();
+                let margins = self.margins(rho, self.config.noise_sigmas, self.config.free_margin);
                 // Oldest first: motion is free space that became occupied, never the reverse.
                 let mut seen_free = false;
                 for c in &comparisons {
-                    match c.image.evidence(p, margin) {
-                        Evidence::Free => seen_free = true,
+                    match c.image.evidence_around(p, margins) {
+                        Evidence::Free | Evidence::Open => seen_free = true,
                         Evidence::Occupied if !seen_free => return false,
                         _ => {}
                     }
                 }
-                seen_free && self.reached(p, self.config.flicker_margin)
+                seen_free && self.reached(p, b.stamp, rho)
             })
             .collect();
         let moving_beams: Vec<usize> = evidence.iter().zip(&b.beams).filter(|(&e, _)| e).map(|(_, &beam)| beam).collect();

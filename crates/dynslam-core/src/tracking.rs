@@ -214,6 +214,10 @@ pub struct Track {
     velocity_known: bool,
     birth: f64,
     last_update: f64,
+    /// The first measurement.
+    start: Point2<f64>,
+    /// Farthest a measurement has been from `start` (m).
+    travel: f64,
 }
 
 impl Track {
@@ -258,6 +262,12 @@ impl Track {
         self.hits
     }
 
+    /// Farthest (m) a measurement of this track has been from its first one: what a walker
+    /// covers and a wall fragment that jitters in place does not.
+    pub fn travel(&self) -> f64 {
+        self.travel
+    }
+
     /// Stamp of the scan that started the track, in seconds.
     pub fn birth(&self) -> f64 {
         self.birth
@@ -292,6 +302,8 @@ impl Track {
             velocity_known: config.confirm_hits <= 1 && config.velocity_settle <= 0.0,
             birth: stamp,
             last_update: stamp,
+            start: z,
+            travel: 0.0,
         }
     }
 
@@ -378,6 +390,7 @@ impl Track {
         }
         self.hits = self.hits.saturating_add(1);
         self.last_update = stamp;
+        self.travel = self.travel.max((z - self.start).norm());
         if self.hits >= config.confirm_hits {
             self.confirmed = true;
         }

@@ -12,12 +12,27 @@ use crate::geometry::{wrap_angle, Pose2, RangeLimits};
 pub enum Evidence {
     /// The beams around the point went past it: the point was free space.
     Free,
+    /// The beams around the point went past it or returned nothing (with `no_return_is_free`):
+    /// free, unless the place is a dark or shiny surface that returns only now and then.
+    Open,
     /// A beam ended at the point (within the margin): something was there.
     Occupied,
     /// Something nearer hid the point.
     Occluded,
     /// Out of view, too near, or the beams returned nothing usable.
     Unknown,
+}
+
+/// Tolerances of a visibility query, from the noise of ranges and poses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Margins {
+    /// How far (m) beyond a point a beam must have ended to have passed it.
+    pub free: f64,
+    /// How near (m) to a point a beam must have ended to have hit it.
+    pub occupied: f64,
+    /// Half-width (rad) of the bearings around the point whose beams are asked, beyond the
+    /// bracketing pair: angular and lateral pose error, and the beam's own width.
+    pub angle: f64,
 }
 
 /// One scan in polar form, for visibility queries.
@@ -57,6 +72,16 @@ impl RangeImage {
     /// What this scan saw at `p`: both beams that bracket the point's bearing must agree for
     /// `Free`; `margin` (m) is the range tolerance of `Occupied`.
     pub fn evidence(&self, p: &Point2<f64>, margin: f64) -> Evidence {
+        self.evidence_around(p, Margins { free: margin, occupied: margin, angle: 0.0 })
+    }
+
+    /// What this scan saw at `p`, allowing for the noise of ranges and poses: any beam within
+    /// `margins.angle` (rad) of the bracketing pair that ended within `margins.occupied` of the
+    /// point makes `Occupied`; `Free` needs both bracketing beams and at least half of those
+    /// within the angle to have passed `margins.free` beyond it (`Open` if a beam that returned
+    /// nothing counted). Beams that ended between the two margins, and beams outside the field of
+    /// view, are undecided.
+    pub fn evidence_around(&self, p: &Point2<f64>, margins: Margins) -> Evidence {
         let (dx, dy) = (p.x - self.pose.x, p.y - self.pose.y);
         let rho = dx.hypot(dy);
         let n = self.ranges.len();
@@ -68,29 +93,58 @@ impl RangeImage {
         let span = self.step * n as f64;
         let full_turn = span >= std::f64::consts::TAU - 1e-9;
         if !full_turn && rel > self.step * (n - 1) as f64 {
+            // Just before the first beam (rel wrapped near a full turn) is out of view too.
             return Evidence::Unknown;
         }
         if full_turn {
             rel = rel.min(span);
         }
-        let lo = (rel / self.step).floor() as usize;
-        let hi = if full_turn { (lo + 1) % n } else { (lo + 1).min(n - 1) };
-        let lo = lo.min(n - 1);
-        let mut free = true;
+        let half = margins.angle.max(0.0).min(std::f64::consts::PI);
+        let nominal = (rel / self.step).floor() as i64;
+        let lo = ((rel - half) / self.step).floor() as i64;
+        let hi = ((rel + half) / self.step).floor() as i64 + 1;
+        let (mut asked, mut passed) = (0usize, 0usize);
+        let mut bracket_free = true;
+        let mut open = false;
         let mut occluded = false;
-        for k in [lo, hi] {
-            match self.beam(k, rho, margin) {
+        for k in lo..=hi {
+            let beam = if full_turn {
+                Some(k.rem_euclid(n as i64) as usize)
+            } else if (0..n as i64).contains(&k) {
+                Some(k as usize)
+            } else if k == n as i64 && rel <= self.step * (n - 1) as f64 {
+                // The upper bracket of the last beam's own bearing: the last beam again.
+                Some(n - 1)
+            } else {
+                None
+            };
+            let evidence = beam.map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
+            let bracket = k == nominal || k == nominal + 1;
+            asked += 1;
+            match evidence {
                 Evidence::Occupied => return Evidence::Occupied,
-                Evidence::Free => {}
-                Evidence::Occluded => {
-                    free = false;
-                    occluded = true;
+                Evidence::Free => passed += 1,
+                Evidence::Open => {
+                    passed += 1;
+                    open = true;
                 }
-                Evidence::Unknown => free = false,
+                Evidence::Occluded => {
+                    occluded = true;
+                    bracket_free &= !bracket;
+                }
+                Evidence::Unknown => bracket_free &= !bracket,
             }
         }
-        if free {
-            Evidence::Free
+        // Any beam within the angular error that ended at the point says something may have been
+        // there. Free needs the beams at the point's own bearing to have passed it, and most of
+        // those around it: an edge just beside the bearing leaves it uncertain, while glass that
+        // stops a beam here and there does not.
+        if bracket_free && 2 * passed >= asked {
+            if open {
+                Evidence::Open
+            } else {
+                Evidence::Free
+            }
         } else if occluded {
             Evidence::Occluded
         } else {
@@ -98,20 +152,23 @@ impl RangeImage {
         }
     }
 
-    fn beam(&self, k: usize, rho: f64, margin: f64) -> Evidence {
+    fn beam(&self, k: usize, rho: f64, margins: Margins) -> Evidence {
         let r = self.ranges[k];
         if r.is_nan() || r <= 0.0 || r <= self.limits.min {
             return Evidence::Unknown;
         }
         if r >= self.limits.max {
-            return if self.no_return_is_free { Evidence::Free } else { Evidence::Unknown };
+            return if self.no_return_is_free { Evidence::Open } else { Evidence::Unknown };
         }
-        if r > rho + margin {
+        if r > rho + margins.free {
             Evidence::Free
-        } else if r >= rho - margin {
+        } else if (r - rho).abs() <= margins.occupied {
             Evidence::Occupied
-        } else {
+        } else if r < rho {
             Evidence::Occluded
+        } else {
+            // Beyond the point, but not by enough to be sure the beam passed it.
+            Evidence::Unknown
         }
     }
 }
@@ -152,7 +209,7 @@ mod tests {
         let p = Point2::new(1.0 + 6.0 * bearing.cos(), 6.0 * bearing.sin());
         assert_eq!(image(false).evidence(&p, 0.15), Evidence::Occluded);
         let p_between = Point2::new(1.0 + 3.0 * bearing.cos(), 3.0 * bearing.sin());
-        assert_eq!(image(true).evidence(&p_between, 0.15), Evidence::Free);
+        assert_eq!(image(true).evidence(&p_between, 0.15), Evidence::Open);
     }
 
     #[test]
