@@ -99,10 +99,11 @@ class Row:
 HEADER = ["log", "poses", "scans", "obj/100", "static/100", "recall", "prec*", "F1", "ms/scan", "s"]
 
 
-def _dynslam(*args: str) -> dict:
+def _dynslam(*args: str, quiet: bool = True) -> dict:
     """Runs the CLI; returns its last line as JSON."""
     out = subprocess.run(
-        [sys.executable, "-m", "dynslam.cli", *args, "--quiet"], check=True, capture_output=True, text=True
+        [sys.executable, "-m", "dynslam.cli", *args, *(["--quiet"] if quiet else [])],
+        check=True, capture_output=True, text=True,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -206,7 +207,7 @@ def run_detection(name: str, poses: str, extra: list[str], tmp: Path, common: li
     if name == STATIONARY:
         truth = tmp / "stationary.truth.json"
         if not truth.exists():
-            _dynslam("label", str(log), "--out", str(truth))
+            _dynslam("label", str(log), "--out", str(truth), "--json", quiet=False)
         row.f1 = evaluate(det, truth).f1
     return row
 

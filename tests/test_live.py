@@ -235,10 +235,11 @@ def test_a_live_run_records_its_scans_and_writes_its_map(key_file: Path, tmp_pat
     assert main(["slam", str(log_path), "--out", str(tmp_path / "poses.txt"), "--quiet"]) == 0
     rows = np.loadtxt(tmp_path / "poses.txt", comments="#")
     assert len(rows) == len(scans)
-    # SLAM over the recording (first scan at [0 0 0]) ends where the live loop's estimate did.
-    x, y, th = rows[-1, 1:]
-    end = (-4.5 + x, -0.5 + y)  # the start's heading is 0
-    assert math.dist(end, s.final_pose[:2]) < 0.05
+    # SLAM over the recording, anchored at the log's first pose, starts there and ends where
+    # the live loop's estimate did.
+    np.testing.assert_allclose(rows[0, 1:], [-4.5, -0.5, 0.0], atol=1e-9)
+    x, y, _th = rows[-1, 1:]
+    assert math.dist((x, y), s.final_pose[:2]) < 0.05
 
 
 def test_a_scan_the_log_cannot_hold_is_left_out_and_a_write_error_ends_only_the_recording(tmp_path: Path) -> None:

@@ -79,8 +79,9 @@ def test_slam_poses_and_ate(simdir: Path, slam_runs: dict, name: str, scans: int
     stamps, poses = read_poses(out / "poses.txt")
     lines = [l for l in (out / "poses.txt").read_text().splitlines() if not l.startswith("#")]
     assert len(lines) == len(stamps) == scans
-    np.testing.assert_allclose(poses[0], [0.0, 0.0, 0.0], atol=1e-12)
     truth = _truth_poses(simdir / f"{name}.truth.json")
+    # Anchored at the log's first pose (the simulated log's is the true one).
+    np.testing.assert_allclose(poses[0], truth[0], atol=1e-9)
     ate = absolute_trajectory_error(poses, truth, align="first")
     print(f"{name}: ATE rmse {ate.rmse:.4f} m, max {ate.max:.4f} m, heading {ate.rotational_rmse_deg:.3f} deg")
     assert ate.rmse < 0.02 and ate.max < 0.05
@@ -113,26 +114,6 @@ def test_slam_with_log_odometry(simdir: Path, tmp_path: Path, capsys: pytest.Cap
     assert absolute_trajectory_error(poses, truth, align="first").rmse < 0.02
 
 
-def _to_world(det_path: Path, first: np.ndarray, out: Path) -> None:
-    """Detections made in SLAM's frame (first scan at the origin) moved into the truth's frame."""
-    c, s = math.cos(first[2]), math.sin(first[2])
-
-    def tf(x: float, y: float) -> list[float]:
-        return [first[0] + c * x - s * y, first[1] + s * x + c * y]
-
-    lines = []
-    for line in det_path.read_text().splitlines():
-        d = json.loads(line)
-        d["center"] = tf(*d["center"])
-        xs, ys = zip(*(tf(x, y) for x in d["bbox"][0::2] for y in d["bbox"][1::2]))
-        d["bbox"] = [min(xs), min(ys), max(xs), max(ys)]
-        if d.get("velocity") is not None:
-            vx, vy = d["velocity"]
-            d["velocity"] = [c * vx - s * vy, s * vx + c * vy]
-        lines.append(json.dumps(d))
-    out.write_text("\n".join(lines) + "\n")
-
-
 def test_detect_on_slam_poses(simdir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     det = tmp_path / "det.jsonl"
     status, summary, err = _run(
@@ -141,9 +122,8 @@ def test_detect_on_slam_poses(simdir: Path, tmp_path: Path, capsys: pytest.Captu
     )
     assert status == 0, err
     assert summary["scans"] == 150 and summary["objects"] > 0
-    world = tmp_path / "world.jsonl"
-    _to_world(det, _truth_poses(simdir / "busy-hall.truth.json")[0], world)
-    result = evaluate(world, simdir / "busy-hall.truth.json")
+    # SLAM's frame is anchored at the log's first pose: the detections are in the truth's frame.
+    result = evaluate(det, simdir / "busy-hall.truth.json")
     print(f"busy-hall detect --poses slam: precision {result.precision:.3f} recall {result.recall:.3f}")
     assert result.precision >= 0.95 and result.recall >= 0.9
 

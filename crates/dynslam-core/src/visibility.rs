@@ -221,4 +221,39 @@ mod tests {
         assert_eq!(img.evidence(&Point2::new(0.0, 4.05), 0.1), Evidence::Occupied);
         assert_eq!(img.evidence(&Point2::new(0.0, -2.0), 0.1), Evidence::Unknown, "behind the sensor");
     }
+
+    /// A scan facing +x at 0.5° steps where every beam returns from 6 m, but for the beams listed.
+    fn scan_with(overrides: &[(usize, f64)]) -> RangeImage {
+        let step = 0.5f64.to_radians();
+        let mut ranges = vec![6.0; 181];
+        for &(k, r) in overrides {
+            ranges[k] = r;
+        }
+        RangeImage::new(Pose2::default(), ranges, -std::f64::consts::FRAC_PI_4, step, RangeLimits { min: 0.1, max: 10.0 }, true)
+    }
+
+    #[test]
+    fn the_angular_margin_finds_returns_beside_the_bearing() {
+        // The point at 3 m on the bearing of beam 90.5; beam 94 (2° off) ended at 3.02 m.
+        let p = Point2::new(3.0 * (0.25f64).to_radians().cos(), 3.0 * (0.25f64).to_radians().sin());
+        let img = scan_with(&[(94, 3.02)]);
+        let tight = Margins { free: 0.15, occupied: 0.15, angle: 0.0 };
+        assert_eq!(img.evidence_around(&p, tight), Evidence::Free, "the bracketing pair passed");
+        let wide = Margins { angle: 2.5f64.to_radians(), ..tight };
+        assert_eq!(img.evidence_around(&p, wide), Evidence::Occupied, "pose error reaches beam 94");
+    }
+
+    #[test]
+    fn scattered_stops_leave_a_place_free_but_an_edge_at_the_bearing_does_not() {
+        let p = Point2::new(3.0 * (0.25f64).to_radians().cos(), 3.0 * (0.25f64).to_radians().sin());
+        let m = Margins { free: 0.15, occupied: 0.1, angle: 2.0f64.to_radians() };
+        // Glass that stopped two beams of the window at 1 m: still free.
+        assert_eq!(scan_with(&[(88, 1.0), (93, 1.0)]).evidence_around(&p, m), Evidence::Free);
+        // A foreground edge covering the bracketing beams: hidden.
+        assert_eq!(scan_with(&[(90, 1.0), (91, 1.0)]).evidence_around(&p, m), Evidence::Occluded);
+        // A return just beyond the point, within the free margin: undecided, not free.
+        assert_eq!(scan_with(&[(90, 3.12), (91, 3.12)]).evidence_around(&p, m), Evidence::Unknown);
+        // No return on the bearing: open, weaker than free.
+        assert_eq!(scan_with(&[(90, 10.0)]).evidence_around(&p, m), Evidence::Open);
+    }
 }
