@@ -45,11 +45,12 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     config = DetectorConfig.from_toml(args.config) if args.config else DetectorConfig()
     if args.literal:
         config.mode = "literal"
-    dataset = open_dataset(args.log)
+    footprint = _footprint(args)
+    dataset = open_dataset(args.log, footprint=footprint)
     table = None
     slam_run = None
     if args.poses == "slam":
-        slam_run = _slam_log(args.log, use_poses=not args.no_log_poses, quiet=args.quiet)
+        slam_run = _slam_log(args.log, use_poses=not args.no_log_poses, quiet=args.quiet, footprint=footprint)
     elif args.poses not in ("log", "fixed"):
         from dynslam.slam_eval import read_poses
 
@@ -88,15 +89,28 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     progress = tqdm(scans(), desc=f"detect {dataset.name}", unit="scan", disable=args.quiet or None)
     run = detect_log(progress, config, on_objects=collect)
     write_detections(args.out, records)
+    if footprint is not None:
+        summary_extra = {"footprint_returns": (slam_run or {}).get("footprint_returns", dataset.stats.footprint_returns)}
+    else:
+        summary_extra = {}
     if args.poses_out is not None:
         from dynslam.slam_eval import write_poses
 
         write_poses(args.poses_out, np.array([t for t, _ in used]), np.array([p for _, p in used]).reshape(-1, 3))
-    print(json.dumps(run.summary()))
+    print(json.dumps({**run.summary(), **summary_extra}))
     return 0
 
 
-def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam") -> dict:
+def _footprint(args: argparse.Namespace):
+    """The ``--footprint`` polygon, or None."""
+    if getattr(args, "footprint", None) is None:
+        return None
+    from dynslam.datasets import Footprint
+
+    return Footprint.parse(args.footprint)
+
+
+def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", footprint=None) -> dict:
     """Runs SLAM over every scan of ``log`` (behaviour of :func:`dynslam.slam.run_slam`: a scan
     stamped earlier than the one before it is skipped, with a warning on stderr; any other scan
     SLAM refuses is an error naming it). Returns the SLAM object and the kept scans' indices,
@@ -109,7 +123,7 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam") ->
     from dynslam.datasets import open_dataset
     from dynslam.slam import Slam, in_time_order
 
-    dataset = open_dataset(log, use_poses=use_poses)
+    dataset = open_dataset(log, use_poses=use_poses, footprint=footprint)
     slam = Slam()
     kept: list[int] = []
     skipped: list[str] = []
@@ -147,6 +161,7 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam") ->
         poses = np.array([compose(anchor, p) for p in poses]).reshape(-1, 3)
     return {
         "slam": slam,
+        "footprint_returns": dataset.stats.footprint_returns,
         "kept": kept,
         "skipped": len(skipped),
         "stamps": stamps,
@@ -170,7 +185,7 @@ def _first_log_pose(log: Path) -> np.ndarray | None:
 def _cmd_slam(args: argparse.Namespace) -> int:
     from dynslam.slam_eval import write_poses
 
-    run = _slam_log(args.log, use_poses=not args.no_log_poses, quiet=args.quiet)
+    run = _slam_log(args.log, use_poses=not args.no_log_poses, quiet=args.quiet, footprint=_footprint(args))
     slam = run["slam"]
     write_poses(args.out, run["stamps"], run["poses"])
     summary = {
@@ -178,6 +193,7 @@ def _cmd_slam(args: argparse.Namespace) -> int:
         "skipped": run["skipped"],
         "keyframes": slam.keyframes,
         "loop_closures": slam.loop_closures,
+        "footprint_returns": run["footprint_returns"],
         "seconds": round(run["seconds"], 4),
         "realtime_factor": round(run["duration"] / run["seconds"], 3) if run["seconds"] > 0 else None,
     }
@@ -352,6 +368,11 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --poses slam: ignore the log's poses and odometry (corrected CARMEN logs)",
     )
+    p.add_argument(
+        "--footprint", metavar="POLYGON",
+        help="the robot's own footprint in the laser frame, whose returns are dropped before "
+        "anything else: --footprint='x,y;x,y;x,y...' (with '=' when it starts with '-') or a TOML file with polygon = [[x, y], ...]",
+    )
     p.add_argument("--literal", action="store_true", help="the paper's method exactly")
     p.add_argument("--config", type=Path, help="detector parameters (TOML)")
     p.add_argument("--out", type=Path, required=True, help="detections, JSON Lines")
@@ -376,6 +397,11 @@ def _parser() -> argparse.ArgumentParser:
         "--no-log-poses",
         action="store_true",
         help="ignore the log's poses and odometry (no motion prior; for corrected CARMEN logs)",
+    )
+    p.add_argument(
+        "--footprint", metavar="POLYGON",
+        help="the robot's own footprint in the laser frame, whose returns are dropped before SLAM "
+        "and mapping: --footprint='x,y;x,y;x,y...' (with '=' when it starts with '-') or a TOML file with polygon = [[x, y], ...]",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_slam)

@@ -434,7 +434,9 @@ impl Detector {
     /// goes: glass, flicker; one earlier run is another person who walked the same line); and
     /// of the kept scans older than the newest comparison age that saw it, at most
     /// `static_share` saw it occupied (a wall that noise or a pose error shows free now and then).
-    fn reached(&self, p: &Point2<f64>, now: f64, rho: f64) -> bool {
+    /// Returns None when it was not, else whether beams that returned from beyond the place
+    /// (not only beams that returned nothing) showed it free in `min_free_scans` scans.
+    fn reached(&self, p: &Point2<f64>, now: f64, rho: f64) -> Option<bool> {
         // Tighter than the free margin, so that a wall just behind a person is not the person.
         let margins = self.margins(rho, 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
         let recent = 0.5 * self.config.comparison_ages.iter().copied().fold(f64::INFINITY, f64::min);
@@ -462,7 +464,7 @@ impl Detector {
                         in_block = true;
                         blocks += 1;
                         if blocks >= self.config.flicker_blocks {
-                            return false;
+                            return None;
                         }
                     }
                 }
@@ -471,14 +473,15 @@ impl Detector {
         }
         let seen_free = free + open;
         if seen_free < self.config.min_free_scans {
-            return false;
+            return None;
         }
+        let passed = free >= self.config.min_free_scans;
         // Only beams that returned nothing showed the place free: it must never have returned,
         // or it is a surface that returns now and then (dark, shiny, glass, grazed).
-        if free < self.config.min_free_scans && occupied > 0 {
-            return false;
+        if !passed && occupied > 0 {
+            return None;
         }
-        (occupied as f64) <= self.config.static_share * (seen_free + occupied) as f64
+        ((occupied as f64) <= self.config.static_share * (seen_free + occupied) as f64).then_some(passed)
     }
 
     /// The paper's Algorithm 1 with C, A = the two scans before B.
@@ -531,24 +534,31 @@ impl Detector {
             return (Vec::new(), Vec::new());
         }
         let origin = b.image.pose().position();
-        let evidence: Vec<bool> = b
+        // Per point: None (no evidence of motion), Some(true) (beams that returned from beyond
+        // it passed it), Some(false) (only beams that returned nothing did).
+        let strength: Vec<Option<bool>> = b
             .points
             .iter()
             .map(|p| {
                 let rho = (p - origin).norm();
                 let margins = self.margins(rho, self.config.noise_sigmas, self.config.free_margin);
                 // Oldest first: motion is free space that became occupied, never the reverse.
-                let mut seen_free = false;
+                let (mut seen_free, mut seen_passed) = (false, false);
                 for c in &comparisons {
                     match c.image.evidence_around(p, margins) {
-                        Evidence::Free | Evidence::Open => seen_free = true,
-                        Evidence::Occupied if !seen_free => return false,
+                        Evidence::Free => (seen_free, seen_passed) = (true, true),
+                        Evidence::Open => seen_free = true,
+                        Evidence::Occupied if !seen_free => return None,
                         _ => {}
                     }
                 }
-                seen_free && self.reached(p, b.stamp, rho)
+                if !seen_free {
+                    return None;
+                }
+                self.reached(p, b.stamp, rho).map(|passed| passed && seen_passed)
             })
             .collect();
+        let evidence: Vec<bool> = strength.iter().map(Option::is_some).collect();
         let moving_beams: Vec<usize> = evidence.iter().zip(&b.beams).filter(|(&e, _)| e).map(|(_, &beam)| beam).collect();
         let moving_idx = self.in_runs(b, &evidence);
         let moving: Vec<Point2<f64>> = moving_idx.iter().map(|&k| b.points[k]).collect();
@@ -570,6 +580,13 @@ impl Detector {
                 }
                 let fill = beam_fill(idx.iter().map(|&i| b.beams[moving_idx[i]]), beams);
                 if fill < self.config.min_fill {
+                    return None;
+                }
+                let weak = idx.iter().all(|&i| strength[moving_idx[i]] == Some(false));
+                if weak && continues_surface(b, idx.iter().map(|&i| moving_idx[i])) {
+                    // A surface that grew where beams used to return nothing: a wall end seen
+                    // anew at a less grazing angle, a dark surface in better light. A person
+                    // against open space stands apart from everything beside it.
                     return None;
                 }
                 let stayed = match_segments(&newest.segments, std::slice::from_ref(&d), gate)[0].is_some();
@@ -630,6 +647,25 @@ fn beam_fill(object_beams: impl Iterator<Item = usize>, total: usize) -> f64 {
     }
     let span = total - largest_gap + 1;
     beams.len() as f64 / span.max(beams.len()) as f64
+}
+
+/// Whether the points `members` of scan `b` (indices into its points) continue a surface: the
+/// beam just before their first beam or just after their last returned from within the gap that
+/// joins neighbouring returns of one surface (0.2 m plus three beam spacings at that range).
+fn continues_surface(b: &Frame, members: impl Iterator<Item = usize>) -> bool {
+    let mut beams: Vec<(usize, f64)> = members.map(|k| (b.beams[k], (b.points[k] - b.image.pose().position()).norm())).collect();
+    if beams.is_empty() {
+        return false;
+    }
+    beams.sort_unstable_by_key(|&(beam, _)| beam);
+    let step = b.image.step();
+    let n = b.image.beams();
+    let joined = |end: (usize, f64), beside: Option<usize>| {
+        beside.and_then(|k| b.image.range(k)).is_some_and(|r| (r - end.1).abs() <= 0.2 + 3.0 * end.1 * step)
+    };
+    let first = beams[0];
+    let last = beams[beams.len() - 1];
+    joined(first, first.0.checked_sub(1)) || joined(last, (last.0 + 1 < n).then_some(last.0 + 1))
 }
 
 /// Start and step of uniformly spaced beam angles.

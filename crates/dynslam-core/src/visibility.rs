@@ -64,6 +64,11 @@ impl RangeImage {
         self.ranges.len()
     }
 
+    /// The range of beam `k` when it returned from something (within the limits).
+    pub fn range(&self, k: usize) -> Option<f64> {
+        self.ranges.get(k).copied().filter(|r| r.is_finite() && *r > self.limits.min && *r < self.limits.max)
+    }
+
     /// The angle between beams.
     pub fn step(&self) -> f64 {
         self.step

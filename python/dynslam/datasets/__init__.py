@@ -9,6 +9,7 @@ from pathlib import Path
 
 from dynslam.datasets.base import Dataset, ReadStats
 from dynslam.datasets.carmen import CarmenDataset, RobotLaser1Writer, flaser_angle_step, write_robotlaser1
+from dynslam.datasets.footprint import Footprint
 from dynslam.datasets.npz import FORMAT_TAG, RecordingDataset, write_recording
 from dynslam.datasets.rosbag import PersonLabel, RosbagDataset, read_person_labels, unpacked_bag
 from dynslam.datasets.scan import Scan
@@ -18,6 +19,7 @@ __all__ = [
     "FORMAT_TAG",
     "CarmenDataset",
     "Dataset",
+    "Footprint",
     "ReadStats",
     "RecordingDataset",
     "RobotLaser1Writer",
@@ -33,8 +35,10 @@ __all__ = [
 ]
 
 
-def open_dataset(path: str | Path, **options: object) -> Dataset:
+def open_dataset(path: str | Path, footprint: Footprint | None = None, **options: object) -> Dataset:
     """The reader for the log at ``path``, given ``options`` (keyword arguments of that reader).
+
+    ``footprint`` masks the robot's own returns in every scan (:class:`Footprint`).
 
     - ``.npz``: :class:`RecordingDataset`, dynslam's own recordings;
     - ``.bag``: :class:`RosbagDataset` (ROS 1); ``.zip`` holding one ``.bag``: the same, unpacked
@@ -46,7 +50,12 @@ def open_dataset(path: str | Path, **options: object) -> Dataset:
     A missing path, or a directory that is not a ROS 2 bag, raises
     :class:`~dynslam.errors.DynslamError` naming the path.
     """
-    path = Path(path)
+    dataset = _reader(Path(path), **options)
+    dataset.footprint = footprint
+    return dataset
+
+
+def _reader(path: Path, **options: object) -> Dataset:
     if not path.exists():
         raise DynslamError(f"{path}: no such file or directory")
     if path.is_dir():

@@ -30,6 +30,8 @@ class ReadStats:
     skipped_lines: int = 0
     #: Odometry messages read (CARMEN ``ODOM`` lines, ROS ``nav_msgs/Odometry`` messages).
     odometry: int = 0
+    #: Returns dropped inside the robot's footprint (also counted in ``invalid_returns``).
+    footprint_returns: int = 0
 
 
 class Dataset(ABC):
@@ -53,6 +55,9 @@ class Dataset(ABC):
             raise DynslamError(f"{self.path}: no such file or directory")
         self.use_poses = use_poses
         self.stats = ReadStats()
+        #: The robot's footprint (:class:`~dynslam.datasets.footprint.Footprint`), or None: its
+        #: returns are masked in every scan before anything else sees it.
+        self.footprint = None
 
     @property
     def name(self) -> str:
@@ -70,6 +75,8 @@ class Dataset(ABC):
             if not self.use_poses:
                 scan.pose = None
                 scan.odometry = None
+            if self.footprint is not None:
+                self.stats.footprint_returns += self.footprint.apply(scan)
             self.stats.scans += 1
             self.stats.beams += len(scan)
             self.stats.invalid_returns += scan.invalid_count
