@@ -234,7 +234,19 @@ def _cmd_eval_slam(args: argparse.Namespace) -> int:
 def _cmd_eval(args: argparse.Namespace) -> int:
     from dynslam import evaluation
 
-    result = evaluation.evaluate(args.detections, args.truth, match_radius=args.radius)
+    poses = None
+    if args.poses is not None:
+        from dynslam.slam_eval import read_poses
+
+        stamps, rows = read_poses(args.poses)
+        truth = evaluation.load_truth(args.truth)
+        if len(stamps) != len(truth.scans):
+            raise DynslamError(f"{args.poses}: {len(stamps)} poses but {len(truth.scans)} scans in {args.truth}")
+        for k, (stamp, ts) in enumerate(zip(stamps, truth.scans)):
+            if abs(float(stamp) - ts.stamp) > 1e-3:
+                raise DynslamError(f"{args.poses}: pose {k} has stamp {stamp}, scan {k} of {args.truth} {ts.stamp}")
+        poses = rows.tolist()
+    result = evaluation.evaluate(args.detections, args.truth, poses, match_radius=args.radius)
     if args.json:
         print(json.dumps(result.to_dict()))
     else:
@@ -421,6 +433,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("detections", type=Path, help="detections, JSON Lines")
     p.add_argument("truth", type=Path, help="SCENARIO.truth.json")
     p.add_argument("--radius", type=float, default=0.5, help="match radius in metres")
+    p.add_argument(
+        "--poses", type=Path,
+        help="for a truth with \"frame\": \"sensor\" (labels in each scan's laser frame): the laser "
+        "pose of each scan the detections were made at (dynslam detect --poses-out); default the "
+        "truth's own scan poses",
+    )
     p.add_argument("--json", action="store_true", help="print the scores as JSON")
     p.set_defaults(func=_cmd_eval)
 

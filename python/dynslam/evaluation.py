@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Sequence, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from os import PathLike
 from typing import Any
@@ -150,6 +150,10 @@ class Truth:
     scans: tuple[TruthScan, ...]
     #: The file it was read from, for messages.
     path: str = ""
+    #: ``"global"``: mover poses, velocities and hit centroids in the global frame;
+    #: ``"sensor"``: in each scan's laser frame (hand labels clicked on the scan), see
+    #: :func:`in_frame_of`.
+    frame: str = "global"
 
 
 @dataclass(frozen=True)
@@ -450,7 +454,13 @@ def _parse_truth(data: object, path: str) -> Truth:
         movers.append(MoverInfo(id=mover_id, kind=kind, name=name))
     known = {m.id for m in movers}
     scans = _array(*_get(data, "scans"))
+    frame = "global"
+    if "frame" in data:
+        frame = _string(data["frame"], "frame")
+        if frame not in ("global", "sensor"):
+            raise _FieldError("frame", f"expected 'global' or 'sensor', got {frame!r}")
     return Truth(
+        frame=frame,
         scenario=scenario,
         seed=seed,
         lidar=dict(lidar),
@@ -601,11 +611,64 @@ def score(
     )
 
 
+def in_frame_of(truth: Truth, poses: Sequence[Sequence[float]] | None = None) -> Truth:
+    """The truth with every mover state in the frame the detections were made in.
+
+    A ``"sensor"``-frame truth is carried by each scan's laser pose: ``poses[i]`` for scan ``i``
+    (the poses the detector used, e.g. from ``dynslam detect --poses-out``), else the truth's own
+    scan poses. A ``"global"`` truth is returned as it is, unless ``poses`` is given (then it is an
+    error: its movers are in its own global frame already).
+    """
+    if truth.frame == "global":
+        if poses is not None:
+            raise DynslamError(f"{truth.path or 'truth'}: its movers are in the global frame; poses are for 'sensor' labels")
+        return truth
+    if poses is not None and len(poses) != len(truth.scans):
+        raise DynslamError(
+            f"{truth.path or 'truth'}: {len(truth.scans)} scans but {len(poses)} poses to carry their labels"
+        )
+    scans = []
+    for k, ts in enumerate(truth.scans):
+        x, y, th = (float(v) for v in (ts.pose if poses is None else poses[k]))
+        if not all(math.isfinite(v) for v in (x, y, th)):
+            raise DynslamError(f"{truth.path or 'truth'}: pose of scan {k} is not finite")
+        c, sn = math.cos(th), math.sin(th)
+
+        def carry(px: float, py: float) -> tuple[float, float]:
+            return (x + c * px - sn * py, y + sn * px + c * py)
+
+        movers = tuple(
+            MoverState(
+                id=m.id,
+                pose=(*carry(m.pose[0], m.pose[1]), math.atan2(math.sin(th + m.pose[2]), math.cos(th + m.pose[2]))),
+                # A velocity clicked in the laser frame is relative to the sensor's axes, not its
+                # motion: only turned.
+                velocity=(c * m.velocity[0] - sn * m.velocity[1], sn * m.velocity[0] + c * m.velocity[1]),
+                speed=m.speed,
+                hits=m.hits,
+                hit_centroid=None if m.hit_centroid is None else carry(*m.hit_centroid),
+            )
+            for m in ts.movers
+        )
+        scans.append(TruthScan(scan=ts.scan, stamp=ts.stamp, pose=(x, y, th), labels=ts.labels, movers=movers))
+    return Truth(
+        scenario=truth.scenario, seed=truth.seed, lidar=truth.lidar, movers=truth.movers,
+        scans=tuple(scans), path=truth.path, frame="global",
+    )
+
+
 def evaluate(
-    detections_path: str | PathLike[str], truth_path: str | PathLike[str], **kwargs: Any
+    detections_path: str | PathLike[str],
+    truth_path: str | PathLike[str],
+    poses: Sequence[Sequence[float]] | None = None,
+    **kwargs: Any,
 ) -> Score:
-    """Load a detections file and a truth file and :func:`score` them; ``kwargs`` go to it."""
-    truth = load_truth(truth_path)
+    """Load a detections file and a truth file and :func:`score` them; ``kwargs`` go to it.
+
+    A truth with labels in each scan's sensor frame is first carried into the detections' frame
+    by ``poses`` (one per truth scan), else by its own scan poses (:func:`in_frame_of`).
+    """
+    truth = in_frame_of(load_truth(truth_path), poses)
     return score(load_detections(detections_path), truth, **kwargs)
 
 
