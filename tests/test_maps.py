@@ -202,7 +202,7 @@ def test_fixed_bounds_and_argument_errors() -> None:
 
 
 def test_excluded_beams_clear_but_never_mark() -> None:
-    g = _core.OccupancyGrid(0.1)
+    g = _core.OccupancyGrid(0.1, free_stop=0.0)
     r, a = np.array([1.0, 1.0]), np.array([0.0, np.pi / 2])
     out = g.integrate(r, a, [0.05, 0.05, 0.0], 0.1, 30.0, np.array([True, False]))
     assert (out["hits"], out["excluded"]) == (1, 1)

@@ -141,6 +141,7 @@ class OccupancyGrid:
         max_free_range: float = 5.0,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
+        free_stop: float = 0.1,
         small_obstacle_size: float = 0.0,
         small_obstacle_berth: float = 0.0,
     ) -> None: ...
@@ -232,6 +233,7 @@ class NavMap:
         unknown: str | float | None = None,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
+        free_stop: float = 0.1,
         small_obstacle_size: float = 0.0,
         small_obstacle_berth: float = 0.0,
     ) -> None: ...
@@ -248,6 +250,7 @@ class NavMap:
         unknown: str | float | None = None,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
+        free_stop: float = 0.1,
         small_obstacle_size: float = 0.0,
         small_obstacle_berth: float = 0.0,
     ) -> NavMap:

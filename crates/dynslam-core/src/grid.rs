@@ -98,6 +98,10 @@ pub struct GridConfig {
     pub clamp_max: f32,
     /// Beams with no return clear up to `min(range_max, max_free_range)` metres; 0 disables.
     pub max_free_range: f64,
+    /// Metres short of its return where a beam stops clearing (0.1 by default: two cells of
+    /// 5 cm, three standard deviations of a 2-3 cm range noise). A beam that overshoots a wall by
+    /// its noise would otherwise clear the wall cell that its neighbours hit.
+    pub free_stop: f64,
     /// A cell with probability above this is occupied (0.65 by default).
     pub occupied_threshold: f64,
     /// A cell with probability below this is free (0.35 by default).
@@ -113,6 +117,7 @@ impl Default for GridConfig {
             clamp_min: -5.0,
             clamp_max: 5.0,
             max_free_range: DEFAULT_MAX_FREE_RANGE,
+            free_stop: 0.1,
             occupied_threshold: 0.65,
             free_threshold: 0.35,
         }
@@ -148,6 +153,9 @@ impl GridConfig {
         }
         if self.max_free_range.is_nan() || self.max_free_range < 0.0 {
             return Err(out_of_range("grid.max_free_range", self.max_free_range, ">= 0 m (inf allowed)"));
+        }
+        if !(self.free_stop.is_finite() && (0.0..=5.0).contains(&self.free_stop)) {
+            return Err(out_of_range("grid.free_stop", self.free_stop, "in [0, 5] m"));
         }
         if !(self.free_threshold > 0.0 && self.free_threshold < 1.0) {
             return Err(out_of_range("grid.free_threshold", self.free_threshold, "in (0, 1)"));
@@ -521,33 +529,58 @@ impl OccupancyGrid {
         // and a walk between two cells of the grid never leaves it.
         let (w_in, h_in) = (w * (1.0 - 1e-12), h * (1.0 - 1e-12));
         let inside = |p: [f64; 2]| [p[0].clamp(0.0, w_in), p[1].clamp(0.0, h_in)];
-        for b in beams {
-            let end = to_grid(b.end);
-            let Some((t0, t1)) = clip(start, end, w, h) else { continue };
-            let a = inside(lerp(start, end, t0));
-            let z = inside(lerp(start, end, t1));
-            // The end cell is skipped for returns, unless clipping cut the segment short.
-            let include_end = b.kind == BeamKind::Clear || t1 < 1.0;
-            let steps = (z[0].floor() - a[0].floor()).abs() + (z[1].floor() - a[1].floor()).abs();
-            let need = n + steps as usize + 1;
-            if fresh.len() < need {
-                fresh.resize(need.max(2 * fresh.len()), 0);
+        let stop = self.config.free_stop;
+        // Beams that returned first, then those that returned nothing: a cell both cross counts
+        // as crossed by a return.
+        let mut returned = 0usize;
+        for pass_clear in [false, true] {
+            for b in beams.iter().filter(|b| (b.kind == BeamKind::Clear) == pass_clear) {
+                let end = if b.kind == BeamKind::Clear || stop <= 0.0 {
+                    to_grid(b.end)
+                } else {
+                    let (dx, dy) = (b.end[0] - pose.x, b.end[1] - pose.y);
+                    let keep = (1.0 - stop / dx.hypot(dy).max(f64::MIN_POSITIVE)).max(0.0);
+                    to_grid([pose.x + keep * dx, pose.y + keep * dy])
+                };
+                let Some((t0, t1)) = clip(start, end, w, h) else { continue };
+                let a = inside(lerp(start, end, t0));
+                let z = inside(lerp(start, end, t1));
+                // The end cell is skipped for returns, unless clipping cut the segment short.
+                let include_end = b.kind == BeamKind::Clear || t1 < 1.0;
+                let steps = (z[0].floor() - a[0].floor()).abs() + (z[1].floor() - a[1].floor()).abs();
+                let need = n + steps as usize + 1;
+                if fresh.len() < need {
+                    fresh.resize(need.max(2 * fresh.len()), 0);
+                }
+                traverse(a, z, include_end, width as i64, |_, _, k| {
+                    let i = k as usize;
+                    let new = stamps[i] != stamp;
+                    stamps[i] = stamp;
+                    fresh[n] = i as u32;
+                    n += new as usize;
+                });
             }
-            traverse(a, z, include_end, width as i64, |_, _, k| {
-                let i = k as usize;
-                let new = stamps[i] != stamp;
-                stamps[i] = stamp;
-                fresh[n] = i as u32;
-                n += new as usize;
-            });
+            if !pass_clear {
+                returned = n;
+            }
         }
         let cells = &mut self.cells;
-        for &i in &fresh[..n] {
+        for &i in &fresh[..returned] {
             let i = i as usize;
             cells[i] = (cells[i] + miss).clamp(cmin, cmax);
         }
+        // A beam that returned nothing is no evidence against a surface that has returned: dark,
+        // shiny and grazed walls return only now and then. It clears only cells with no
+        // occupied evidence.
+        let mut updated = returned;
+        for &i in &fresh[returned..n] {
+            let i = i as usize;
+            if cells[i] <= 0.0 {
+                cells[i] = (cells[i] + miss).clamp(cmin, cmax);
+                updated += 1;
+            }
+        }
         self.fresh = fresh;
-        let updated = n;
         stats.cells_updated += updated;
         Ok(())
     }
@@ -730,6 +763,39 @@ mod tests {
         g.world_to_cell(Point2::new(x, y)).expect("point inside the grid")
     }
 
+    /// A 0.1 m grid whose beams clear right up to the cell of their return.
+    fn exact_walk() -> OccupancyGrid {
+        OccupancyGrid::with_config(GridConfig { free_stop: 0.0, ..GridConfig::with_resolution(0.1) }).expect("valid")
+    }
+
+    #[test]
+    fn a_return_stops_clearing_short_of_itself() {
+        let mut g = OccupancyGrid::new(0.1).expect("valid");
+        let miss = g.config().log_odds_miss;
+        g.integrate(Pose2::new(0.05, 0.05, 0.0), &[1.0], &[0.0], LIMITS, None).expect("ok");
+        // free_stop 0.1: clearing ends at 0.95 m, so cell 9 (0.9-1.0 m) keeps its noise margin.
+        assert_eq!(lo(&g, 0.85, 0.05), miss);
+        assert_eq!(lo(&g, 0.95, 0.05), 0.0);
+        assert_eq!(lo(&g, 1.05, 0.05), g.config().log_odds_hit);
+    }
+
+    #[test]
+    fn a_beam_without_a_return_does_not_clear_a_surface_that_returned() {
+        let mut g = exact_walk();
+        let miss = g.config().log_odds_miss;
+        // A wall cell at 1 m hit once, then a scan whose beam there returned nothing.
+        g.integrate(Pose2::new(0.05, 0.05, 0.0), &[1.0], &[0.0], LIMITS, None).expect("ok");
+        let wall = lo(&g, 1.05, 0.05);
+        assert!(wall > 0.0);
+        g.integrate(Pose2::new(0.05, 0.05, 0.0), &[LIMITS.max], &[0.0], LIMITS, None).expect("ok");
+        assert_eq!(lo(&g, 1.05, 0.05), wall, "a dark wall that returned now and then stays");
+        assert_eq!(lo(&g, 0.55, 0.05), 2.0 * miss, "free space before it is cleared again");
+        assert_eq!(lo(&g, 2.05, 0.05), miss, "unknown space beyond it is cleared");
+        // A return that passes through the wall's cell does clear it.
+        g.integrate(Pose2::new(0.05, 0.05, 0.0), &[3.0], &[0.0], LIMITS, None).expect("ok");
+        assert_eq!(lo(&g, 1.05, 0.05), wall + miss);
+    }
+
     fn lo(g: &OccupancyGrid, x: f64, y: f64) -> f32 {
         let (ix, iy) = cell(g, x, y);
         g.log_odds_at(ix, iy).expect("inside")
@@ -737,7 +803,7 @@ mod tests {
 
     #[test]
     fn beam_along_x_marks_cells_free_then_one_occupied() {
-        let mut g = OccupancyGrid::new(0.1).expect("valid");
+        let mut g = exact_walk();
         let hit = g.config().log_odds_hit;
         let miss = g.config().log_odds_miss;
         // Laser at the centre of a cell, 1.0 m along +x: cells 0..9 free, cell 10 occupied.
@@ -782,7 +848,7 @@ mod tests {
 
     #[test]
     fn diagonal_beam_walks_a_connected_staircase() {
-        let mut g = OccupancyGrid::new(0.1).expect("valid");
+        let mut g = exact_walk();
         let miss = g.config().log_odds_miss;
         let r = 2f64.sqrt();
         g.integrate(Pose2::new(0.05, 0.05, 0.0), &[r], &[std::f64::consts::FRAC_PI_4], LIMITS, None)
@@ -924,7 +990,7 @@ mod tests {
 
     #[test]
     fn excluded_beams_clear_their_path_but_mark_nothing_occupied() {
-        let mut g = OccupancyGrid::new(0.1).expect("valid");
+        let mut g = exact_walk();
         let miss = g.config().log_odds_miss;
         let stats = g
             .integrate(

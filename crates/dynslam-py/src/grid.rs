@@ -54,6 +54,7 @@ impl PyOccupancyGrid {
         max_free_range = DEFAULT_MAX_FREE_RANGE,
         occupied_threshold = 0.65,
         free_threshold = 0.35,
+        free_stop = 0.1,
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -66,6 +67,7 @@ impl PyOccupancyGrid {
         max_free_range: f64,
         occupied_threshold: f64,
         free_threshold: f64,
+        free_stop: f64,
     ) -> PyResult<Self> {
         let d = GridConfig::default();
         let config = GridConfig {
@@ -77,6 +79,7 @@ impl PyOccupancyGrid {
             max_free_range,
             occupied_threshold,
             free_threshold,
+            free_stop,
         };
         let inner = match bounds {
             None => OccupancyGrid::with_config(config).map_err(to_py_err)?,
@@ -214,6 +217,7 @@ impl PyOccupancyGrid {
         d.set_item("max_free_range", c.max_free_range)?;
         d.set_item("occupied_threshold", c.occupied_threshold)?;
         d.set_item("free_threshold", c.free_threshold)?;
+        d.set_item("free_stop", c.free_stop)?;
         Ok(d)
     }
 
