@@ -1,9 +1,12 @@
 """Detection quality over the simulator's scenarios: literal against default mode.
 
-    python benches/detection_quality.py [--seeds 5] [--scenarios a,b] [--json out.json]
+    python benches/detection_quality.py [--seeds 5] [--scenarios a,b] [--noise realistic]
+        [--poses slam] [--json out.json]
 
-For each scenario and seed it simulates the scenario, runs the detector in both modes on the
-simulated log with its exact poses, and scores the detections with ``dynslam eval``'s rule. It
+For each scenario and seed it simulates the scenario (``--noise realistic`` for the realistic lidar
+model, whose logs carry drifting odometry), runs the detector in both modes on the log's poses or
+SLAM's (``--poses slam``), and scores the detections with ``dynslam eval``'s rule, the movers
+carried into the frame of the poses used (detection is scored, not localisation). It
 prints a Markdown table of the pooled counts per scenario and mode, and the tracking figures of
 the default mode (id switches, speed error of confirmed tracks).
 """
@@ -19,11 +22,28 @@ from pathlib import Path
 from dynslam import sim
 from dynslam.datasets import open_dataset
 from dynslam.detection import DetectorConfig, detect_log
-from dynslam.evaluation import Detection, load_truth, score, tracking_score
+import numpy as np
+
+from dynslam.evaluation import Detection, in_frame_of, in_sensor_frame, load_truth, score, tracking_score
 
 
-def run_one(name: str, seed: int, mode: str, work: Path) -> dict:
-    run = sim.simulate(name, work / f"{name}-{seed}", seed=seed)
+def _slam_poses(log: Path) -> list:
+    """SLAM's laser poses over the log, anchored at the log's first pose (as ``--poses slam``)."""
+    from dynslam.navigation import compose
+    from dynslam.slam import Slam
+
+    slam = Slam()
+    scans = list(open_dataset(log, use_poses=False))
+    for scan in scans:
+        slam.update(scan)
+    slam.finish()
+    _stamps, poses = slam.trajectory_arrays()
+    first = next(iter(open_dataset(log))).pose
+    return [compose(first, p) for p in poses]
+
+
+def run_one(name: str, seed: int, mode: str, work: Path, noise: str | None = None, poses: str = "log") -> dict:
+    run = sim.simulate(name, work / f"{name}-{seed}", seed=seed, noise=noise)
     truth = load_truth(run.truth_path)
     detections: list[Detection] = []
 
@@ -36,7 +56,15 @@ def run_one(name: str, seed: int, mode: str, work: Path) -> dict:
                 velocity=None if r["velocity"] is None else tuple(r["velocity"]),
             ))
 
-    totals = detect_log(open_dataset(run.log_path), DetectorConfig(mode=mode), on_objects=keep)
+    scans = list(open_dataset(run.log_path))
+    if poses == "slam":
+        for scan, pose in zip(scans, _slam_poses(run.log_path)):
+            scan.pose = np.asarray(pose)
+    used = [s.pose for s in scans]
+    totals = detect_log(scans, DetectorConfig(mode=mode), on_objects=keep)
+    # The movers as seen from each scan, carried by the poses the detector used: this scores
+    # detection, not localisation (drifting odometry moves labels and detections alike).
+    truth = in_frame_of(in_sensor_frame(truth), used)
     result = score(detections, truth)
     tracking = tracking_score(detections, truth, result)
     return {
@@ -50,13 +78,16 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--scenarios", default=",".join(sim.scenario_names()))
     parser.add_argument("--modes", default="literal,default")
+    parser.add_argument("--noise", choices=sim.NOISE_MODELS, help="override the scenarios' lidar model")
+    parser.add_argument("--poses", choices=["log", "slam"], default="log",
+                        help="the log's poses (drifting odometry with --noise realistic) or SLAM's")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenarios.split(","):
             for mode in args.modes.split(","):
-                runs = [run_one(name, seed, mode, Path(tmp)) for seed in range(args.seeds)]
+                runs = [run_one(name, seed, mode, Path(tmp), args.noise, args.poses) for seed in range(args.seeds)]
                 tp, fp, fn = (sum(r[k] for r in runs) for k in ("tp", "fp", "fn"))
                 scans = sum(r["scans"] for r in runs)
                 precision = tp / (tp + fp) if tp + fp else 1.0
@@ -78,8 +109,10 @@ def main() -> int:
                     "swapped_samples": sum(r["tracking"]["swapped_samples"] for r in runs),
                 }
                 rows.append(row)
-                print(f"{name} {mode}: P {precision:.3f} R {recall:.3f} FP/100 {row['fp_per_100_scans']:.2f}",
+                row["f1"] = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+                print(f"{name} {mode}: P {precision:.3f} R {recall:.3f} F1 {row['f1']:.3f} FP/100 {row['fp_per_100_scans']:.2f}",
                       file=sys.stderr)
+    print(f"noise: {args.noise or 'as the scenario says'}, poses: {args.poses}")
     print("| scenario | mode | P | R | worst-seed P | worst-seed R | FP/100 scans | id switches | median speed err | worst track mean-speed err | tracks within 10 % | ms/cycle |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

@@ -657,6 +657,39 @@ def in_frame_of(truth: Truth, poses: Sequence[Sequence[float]] | None = None) ->
     )
 
 
+def in_sensor_frame(truth: Truth) -> Truth:
+    """The truth with every mover state in its scan's laser frame (the inverse of
+    :func:`in_frame_of` with the truth's own poses): labels as a person clicking on each scan
+    would give them, to be carried into whatever frame a detector ran in."""
+    if truth.frame == "sensor":
+        return truth
+    scans = []
+    for ts in truth.scans:
+        x, y, th = ts.pose
+        c, sn = math.cos(th), math.sin(th)
+
+        def local(px: float, py: float) -> tuple[float, float]:
+            dx, dy = px - x, py - y
+            return (c * dx + sn * dy, -sn * dx + c * dy)
+
+        movers = tuple(
+            MoverState(
+                id=m.id,
+                pose=(*local(m.pose[0], m.pose[1]), math.atan2(math.sin(m.pose[2] - th), math.cos(m.pose[2] - th))),
+                velocity=(c * m.velocity[0] + sn * m.velocity[1], -sn * m.velocity[0] + c * m.velocity[1]),
+                speed=m.speed,
+                hits=m.hits,
+                hit_centroid=None if m.hit_centroid is None else local(*m.hit_centroid),
+            )
+            for m in ts.movers
+        )
+        scans.append(TruthScan(scan=ts.scan, stamp=ts.stamp, pose=ts.pose, labels=ts.labels, movers=movers))
+    return Truth(
+        scenario=truth.scenario, seed=truth.seed, lidar=truth.lidar, movers=truth.movers,
+        scans=tuple(scans), path=truth.path, frame="sensor",
+    )
+
+
 def evaluate(
     detections_path: str | PathLike[str],
     truth_path: str | PathLike[str],
