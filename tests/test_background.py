@@ -45,7 +45,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[sim.SimRun
     out = tmp_path_factory.mktemp("sim")
     result = {}
     for name in STATIONARY:
-        run = sim.simulate(name, out, seed=1)
+        run = sim.simulate(name, out, seed=1, noise="ideal")
         result[name] = (run, json.loads(run.truth_path.read_text()), label_stationary(run.log_path))
     return result
 
@@ -149,7 +149,7 @@ def test_summary_matches_the_file(runs: dict, tmp_path: Path) -> None:
 
 
 def test_a_moving_sensor_is_refused(tmp_path: Path) -> None:
-    run = sim.simulate("moving-sensor", tmp_path, seed=1)
+    run = sim.simulate("moving-sensor", tmp_path, seed=1, noise="ideal")
     with pytest.raises(DynslamError, match="the laser moves"):
         label_stationary(run.log_path)
     # Asked to, it labels anyway (in the laser frame, which is then meaningless).

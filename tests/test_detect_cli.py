@@ -22,7 +22,7 @@ SUMMARY_KEYS = {"scans", "cycles", "objects", "tracks", "ms_per_cycle"}
 def fast_sampling(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A simulated fast-sampling run (seed 2): the folder with its log and truth."""
     out = tmp_path_factory.mktemp("sim")
-    assert main(["sim", "fast-sampling", "--out", str(out), "--seed", "2", "--quiet"]) == 0
+    assert main(["sim", "fast-sampling", "--out", str(out), "--seed", "2", "--noise", "ideal", "--quiet"]) == 0
     assert (out / "fast-sampling.clf").is_file() and (out / "fast-sampling.truth.json").is_file()
     return out
 

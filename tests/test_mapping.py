@@ -72,7 +72,7 @@ def static_distance(spec: dict, px: np.ndarray, py: np.ndarray) -> np.ndarray:
 
 
 def _busy_hall(seed: int):
-    simulator = sim.load_simulator("busy-hall", seed)
+    simulator = sim.load_simulator("busy-hall", seed, noise="ideal")
     spec = json.loads(simulator.spec_json())
     pairs = list(sim.iter_scans(simulator))
     return spec, pairs

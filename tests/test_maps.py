@@ -74,7 +74,7 @@ def cell_centres(grid: _core.OccupancyGrid) -> tuple[np.ndarray, np.ndarray]:
 def build(scenario: str, exclude_movers: bool = False, **grid_options: object):
     """A grid from every scan of ``scenario`` at the exact laser poses; also the spec, poses and
     the time each integrate took."""
-    s = sim.load_simulator(scenario, 0)
+    s = sim.load_simulator(scenario, 0, noise="ideal")
     spec = json.loads(s.spec_json())
     grid = _core.OccupancyGrid(0.05, **grid_options)
     poses, times = [], []
@@ -222,7 +222,7 @@ def test_excluded_beams_clear_but_never_mark() -> None:
 def _ghosts(scenario: str, exclude_movers: bool) -> tuple[int, int, int]:
     """Occupied cells no static structure explains (more than 15 cm from any): summed over the
     scans (cell-scans), the distinct cells ever so, and the count in the final map."""
-    s = sim.load_simulator(scenario, 0)
+    s = sim.load_simulator(scenario, 0, noise="ideal")
     spec = json.loads(s.spec_json())
     grid = _core.OccupancyGrid(0.05, bounds=(-16.0, -11.0, 16.0, 11.0))
     px, py = cell_centres(grid)

@@ -20,7 +20,7 @@ PERSON_REACH = 0.35
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, sim.SimRun]:
     out = tmp_path_factory.mktemp("sim")
-    return {name: sim.simulate(name, out / name, seed=3) for name in SCENARIOS}
+    return {name: sim.simulate(name, out / name, seed=3, noise="ideal") for name in SCENARIOS}
 
 
 def load(run: sim.SimRun) -> dict:
@@ -48,7 +48,7 @@ def test_log_rereads_through_the_carmen_reader(runs: dict[str, sim.SimRun], name
     scans = list(open_dataset(run.log_path))
     assert len(scans) == run.scans == len(truth["scans"])
     # The same seed again gives the same ranges that the log holds.
-    again = sim.load_simulator(name, seed=3)
+    again = sim.load_simulator(name, seed=3, noise="ideal")
     for scan, record in zip(scans, truth["scans"]):
         expected = again.next_scan()
         assert expected is not None
@@ -260,11 +260,11 @@ def test_people_and_carts_give_way_to_a_robot_in_their_way_unless_oblivious(kind
         _core.Simulator.scenario("demo-hall", 0).set_give_way(-1.0)
 
 
-def test_noise_defaults_to_ideal_and_can_be_overridden(tmp_path: Path) -> None:
-    # Every built-in stays ideal unless asked (the default is flipped elsewhere, later).
+def test_built_ins_are_realistic_and_can_be_made_ideal(tmp_path: Path) -> None:
+    # Every built-in uses the realistic lidar unless asked; a world file without the key is ideal.
     for name in SCENARIOS:
-        assert sim.load_simulator(name).noise == "ideal"
-        assert sim.load_simulator(name, noise="realistic").noise == "realistic"
+        assert sim.load_simulator(name).noise == "realistic"
+        assert sim.load_simulator(name, noise="ideal").noise == "ideal"
     world = tmp_path / "corridor.toml"
     world.write_text(WORLD.replace("step_deg = 1.0", 'step_deg = 1.0\nnoise = "realistic"'))
     assert sim.load_simulator(world).noise == "realistic"
@@ -279,7 +279,7 @@ def test_noise_defaults_to_ideal_and_can_be_overridden(tmp_path: Path) -> None:
         assert sa.logged_pose == sa.pose
     # Realistic scans differ from ideal ones but keep the movers and every beam valid or absent.
     real = sim.load_simulator("busy-hall", seed=2, noise="realistic")
-    ideal = sim.load_simulator("busy-hall", seed=2)
+    ideal = sim.load_simulator("busy-hall", seed=2, noise="ideal")
     s, t = real.next_scan(), ideal.next_scan()
     assert s is not None and t is not None
     assert not np.array_equal(s.ranges, t.ranges)
@@ -312,7 +312,7 @@ def test_realistic_log_poses_drift_like_odometry_and_the_truth_keeps_the_true_po
     recorded = np.asarray([r["logged_pose"] for r in truth["scans"]])
     np.testing.assert_allclose(logged, recorded, atol=1e-9)
     # The truth file's poses are the simulator's true ones, those of the ideal run of the seed.
-    ideal = load(sim.simulate("busy-hall", tmp_path / "ideal", seed=5))
+    ideal = load(sim.simulate("busy-hall", tmp_path / "ideal", seed=5, noise="ideal"))
     np.testing.assert_allclose(true, np.asarray([r["pose"] for r in ideal["scans"]]), atol=1e-12)
     # The first scan's logged pose is the truth; then they part, by more the further it drove.
     np.testing.assert_allclose(logged[0], true[0], atol=1e-9)
@@ -342,7 +342,7 @@ def test_cli_noise_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     args = ["sim", "moving-sensor", "--quiet", "--out"]
     assert main([*args, str(tmp_path / "r"), "--noise", "realistic"]) == 0
     assert "realistic lidar" in capsys.readouterr().out
-    assert main([*args, str(tmp_path / "i")]) == 0
+    assert main([*args, str(tmp_path / "i"), "--noise", "ideal"]) == 0
     assert "ideal lidar" in capsys.readouterr().out
     real = json.loads((tmp_path / "r" / "moving-sensor.truth.json").read_text())
     ideal = json.loads((tmp_path / "i" / "moving-sensor.truth.json").read_text())

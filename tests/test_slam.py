@@ -41,7 +41,7 @@ def between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def simulated(name: str, seed: int = 1) -> tuple[list[Scan], np.ndarray]:
     """A scenario's scans without their poses, and the true laser poses."""
-    s = sim.load_simulator(name, seed)
+    s = sim.load_simulator(name, seed, noise="ideal")
     angles = np.asarray(s.angles)
     scans, truth = [], []
     while (raw := s.next_scan()) is not None:
@@ -207,7 +207,7 @@ def test_slam_gives_its_map_as_an_array_with_origin_and_resolution() -> None:
     import dynslam
     from dynslam import sim
 
-    simulator = sim.load_simulator("static-scene", 0)
+    simulator = sim.load_simulator("static-scene", 0, noise="ideal")
     slam = dynslam.Slam()
     for scan, _truth in sim.iter_scans(simulator):
         slam.update(scan)

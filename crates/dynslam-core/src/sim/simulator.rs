@@ -843,7 +843,8 @@ mod tests {
 
     /// FNV-1a over the bits of every range, label, pose and mover truth of a run.
     fn fingerprint(name: &str, seed: u64, scans: usize) -> u64 {
-        let mut sim = Simulator::new(crate::sim::scenarios::get(name).expect("built in"), seed).expect("sim");
+        let spec = crate::sim::scenarios::get(name).expect("built in").with_noise(crate::sim::NoiseModel::Ideal);
+        let mut sim = Simulator::new(spec, seed).expect("sim");
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
         let mut eat = |bits: u64| {
             for b in bits.to_le_bytes() {
@@ -883,7 +884,8 @@ mod tests {
         ] {
             assert_eq!(fingerprint(name, seed, scans), expected, "{name} seed {seed}");
         }
-        let mut sim = Simulator::new(crate::sim::scenarios::get("busy-hall").expect("built in"), 0).expect("sim");
+        let spec = crate::sim::scenarios::get("busy-hall").expect("built in").with_noise(crate::sim::NoiseModel::Ideal);
+        let mut sim = Simulator::new(spec, 0).expect("sim");
         let s = sim.next_scan().expect("scan");
         let before = [4.0101855140665545, 4.023888875579114, 4.008911645445886, 4.021130372006844, 4.014132222714809];
         assert_eq!(&s.ranges[..5], &before);
