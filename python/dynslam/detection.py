@@ -111,6 +111,9 @@ class DetectorConfig:
     #: Default mode: largest share of the kept scans that saw a moving point's place that may have
     #: seen it occupied: a walker holds a place for a few scans, a wall for most of them.
     static_share: float = 0.3
+    #: Default mode: seconds after which a walker has left the place it held (0.4 m at 0.4 m/s); a
+    #: place only no-return beams showed free must not have returned in the kept scans older.
+    self_clearance: float = 1.0
     #: Default mode: range standard deviation at zero range (m); LD-OEM 1000 data sheet ±25 mm,
     #: Hokuyo UTM-30LX characterisations 10-30 mm.
     range_noise: float = 0.02

@@ -99,6 +99,10 @@ pub struct DetectorConfig {
     /// have seen it occupied (see [`Detector::reached`]). A walker occupies a place for a few
     /// scans of the five seconds kept; a wall, however noisy, for most of them. Default 0.3.
     pub static_share: f64,
+    /// Default mode: seconds after which a walker has left the place it held (a 0.4 m body at
+    /// 0.4 m/s, the slowest walk this detector is for). A place that only beams without a return
+    /// showed free must not have returned in the kept scans older than this. Default 1.0.
+    pub self_clearance: f64,
     /// Default mode: standard deviation (m) of a range at zero range. Default 0.02 (the
     /// LD-OEM 1000 data sheet gives ±25 mm statistical error; Hokuyo UTM-30LX characterisations
     /// (Okubo et al. 2009, Pomerleau et al. 2012) 10-30 mm).
@@ -149,6 +153,7 @@ impl Default for DetectorConfig {
             flicker_blocks: 2,
             min_free_scans: 2,
             static_share: 0.3,
+            self_clearance: 1.0,
             range_noise: 0.02,
             range_noise_per_m: 0.01,
             pose_noise_xy: 0.03,
@@ -209,6 +214,7 @@ impl DetectorConfig {
         if !(0.0..=100.0).contains(&self.min_travel) {
             return Err(CoreError::OutOfRange { field: "min_travel".into(), value: self.min_travel, expected: "in [0, 100]".into() });
         }
+        positive("self_clearance", self.self_clearance, 600.0)?;
         finite("static_share", self.static_share)?;
         if !(0.0..=1.0).contains(&self.static_share) {
             return Err(CoreError::OutOfRange { field: "static_share".into(), value: self.static_share, expected: "in [0, 1]".into() });
@@ -440,6 +446,9 @@ impl Detector {
         // Tighter than the free margin, so that a wall just behind a person is not the person.
         let margins = self.margins(rho, 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
         let recent = 0.5 * self.config.comparison_ages.iter().copied().fold(f64::INFINITY, f64::min);
+        // Where a walker's own earlier steps no longer lie.
+        let long_ago = self.config.self_clearance;
+        let mut occupied_long_ago = 0usize;
         let mut free = 0usize;
         let mut open = 0usize;
         let mut occupied = 0usize;
@@ -460,6 +469,9 @@ impl Detector {
                     if older {
                         occupied += 1;
                     }
+                    if now - f.stamp >= long_ago {
+                        occupied_long_ago += 1;
+                    }
                     if free + open > 0 && !in_block {
                         in_block = true;
                         blocks += 1;
@@ -476,9 +488,10 @@ impl Detector {
             return None;
         }
         let passed = free >= self.config.min_free_scans;
-        // Only beams that returned nothing showed the place free: it must never have returned,
+        // Only beams that returned nothing showed the place free: it must not have returned in
+        // the kept scans older than every comparison (a walker's own earlier steps are younger),
         // or it is a surface that returns now and then (dark, shiny, glass, grazed).
-        if !passed && occupied > 0 {
+        if !passed && occupied_long_ago > 0 {
             return None;
         }
         ((occupied as f64) <= self.config.static_share * (seen_free + occupied) as f64).then_some(passed)
