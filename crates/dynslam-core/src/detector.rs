@@ -324,9 +324,11 @@ impl Detector {
         &self.config
     }
 
-    /// Beams of the last scan whose returns lie where earlier scans saw free space: the
-    /// evidence of motion before any clustering (default mode; empty in literal mode). A map
-    /// should not mark these occupied even when they were too sparse to make an object.
+    /// Beams of the last scan whose returns lie where earlier scans' returns from beyond showed
+    /// free space: the evidence of motion before any clustering (default mode; empty in literal
+    /// mode). A map should not mark these occupied even when they were too sparse to make an
+    /// object. Returns that only beams without a return showed free are left out (they count
+    /// only as part of an object).
     pub fn moving_beams(&self) -> &[usize] {
         &self.moving_beams
     }
@@ -572,7 +574,9 @@ impl Detector {
             })
             .collect();
         let evidence: Vec<bool> = strength.iter().map(Option::is_some).collect();
-        let moving_beams: Vec<usize> = evidence.iter().zip(&b.beams).filter(|(&e, _)| e).map(|(_, &beam)| beam).collect();
+        // Only returns that beams from beyond showed in free space: the weaker evidence of beams
+        // that returned nothing leaves a map's walls alone unless the return makes an object.
+        let moving_beams: Vec<usize> = strength.iter().zip(&b.beams).filter(|(&e, _)| e == Some(true)).map(|(_, &beam)| beam).collect();
         let moving_idx = self.in_runs(b, &evidence);
         let moving: Vec<Point2<f64>> = moving_idx.iter().map(|&k| b.points[k]).collect();
         let beams = b.image.beams();
