@@ -450,18 +450,7 @@ impl Simulator {
             ranges.push(self.lidar.range_max);
             labels.push(LABEL_NO_RETURN);
         }
-        let movers = self
-            .movers
-            .iter()
-            .zip(&sums)
-            .map(|(m, (hits, sum))| MoverState {
-                id: m.id,
-                pose: m.pose(stamp),
-                velocity: m.velocity(stamp),
-                hits: *hits,
-                hit_centroid: (*hits > 0).then(|| Point2::from(sum / *hits as f64)),
-            })
-            .collect();
+        let movers = self.mover_states(stamp, &sums);
         SimScan { index, stamp, pose, logged_pose: pose, ranges, labels, movers }
     }
 
@@ -511,10 +500,15 @@ impl Simulator {
                 }
             }
         }
-        let movers = self
-            .movers
+        let movers = self.mover_states(stamp, &sums);
+        SimScan { index, stamp, pose, logged_pose: pose, ranges, labels, movers }
+    }
+
+    /// Every mover's state at `stamp`, with the count and sum of the returns this scan had on it.
+    fn mover_states(&self, stamp: f64, sums: &[(usize, Vector2<f64>)]) -> Vec<MoverState> {
+        self.movers
             .iter()
-            .zip(&sums)
+            .zip(sums)
             .map(|(m, (hits, sum))| MoverState {
                 id: m.id,
                 pose: m.pose(stamp),
@@ -522,8 +516,7 @@ impl Simulator {
                 hits: *hits,
                 hit_centroid: (*hits > 0).then(|| Point2::from(sum / *hits as f64)),
             })
-            .collect();
-        SimScan { index, stamp, pose, logged_pose: pose, ranges, labels, movers }
+            .collect()
     }
 
     /// Dropout and noise of an echo: its measured range and label, or `None` for no return.
