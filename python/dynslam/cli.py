@@ -152,7 +152,9 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", fo
     if not kept or first_stamp is None or last is None:
         raise DynslamError(f"{log}: no scans")
     stamps, poses = slam.trajectory_arrays()
-    anchor = _first_log_pose(log)
+    # The first scan SLAM took carries the log's pose already unless the log's poses were ignored.
+    first = slam.taken[0].pose if slam.taken else None
+    anchor = first if first is not None else _first_log_pose(log)
     if anchor is not None:
         # SLAM's frame starts at [0 0 0]; anchored at the log's first pose, detections, maps and
         # labels of one log share the log's frame.

@@ -642,13 +642,12 @@ impl Simulator {
         dir: Vector2<f64>,
     ) -> Option<(f64, i32, usize, f64)> {
         let max = self.lidar.range_max;
-        let (mut from, mut dir, mut travelled, mut skip) = (origin, dir, 0.0, None);
-        let mut mirrored = false;
+        let mut path = BeamPath::new(origin, dir);
         for _ in 0..=MAX_GLASS_EVENTS {
-            let hit = nearest_hit_with_normal(obstacles, from, dir, max - travelled, skip)?;
-            let range = travelled + hit.range;
+            let hit = nearest_hit_with_normal(obstacles, path.from, path.dir, max - path.travelled, path.skip)?;
+            let range = path.travelled + hit.range;
             let obstacle = obstacles[hit.obstacle];
-            let inc = incidence(dir, hit.normal);
+            let inc = incidence(path.dir, hit.normal);
             let label = match obstacle.surface {
                 Surface::Static => LABEL_STATIC,
                 Surface::Mover(id) => id as i32,
@@ -656,21 +655,13 @@ impl Simulator {
                     let f = flicker.get(hit.obstacle).copied().unwrap_or(1.0);
                     let (pass, reflect) = model.glass(pass, reflect, inc, f);
                     let roll: f64 = self.rng.random();
-                    if roll < pass + reflect {
-                        from += dir * hit.range;
-                        if roll >= pass {
-                            let normal = obstacle.segment_normal().unwrap_or_else(Vector2::zeros);
-                            dir -= 2.0 * dir.dot(&normal) * normal;
-                            mirrored = true;
-                        }
-                        travelled = range;
-                        skip = Some(hit.obstacle);
+                    if path.cross_pane(roll, pass, reflect, &obstacle, hit.obstacle, hit.range) {
                         continue;
                     }
                     LABEL_STATIC
                 }
             };
-            return Some((range, if mirrored { LABEL_SPURIOUS } else { label }, hit.obstacle, inc));
+            return Some((range, path.label(label), hit.obstacle, inc));
         }
         None
     }
@@ -678,38 +669,70 @@ impl Simulator {
     /// Follows one beam through glass panes; returns its range and label.
     fn trace(&mut self, obstacles: &[Obstacle], origin: Point2<f64>, dir: Vector2<f64>) -> (f64, i32) {
         let max = self.lidar.range_max;
-        let (mut from, mut dir, mut travelled, mut skip) = (origin, dir, 0.0, None);
-        let mut mirrored = false;
+        let mut path = BeamPath::new(origin, dir);
         for _ in 0..=MAX_GLASS_EVENTS {
-            let Some(hit) = nearest_hit(obstacles, from, dir, max - travelled, skip) else {
+            let Some(hit) = nearest_hit(obstacles, path.from, path.dir, max - path.travelled, path.skip) else {
                 return (f64::INFINITY, LABEL_NO_RETURN);
             };
-            let range = travelled + hit.range;
+            let range = path.travelled + hit.range;
             let obstacle = obstacles[hit.obstacle];
             let label = match obstacle.surface {
                 Surface::Static => LABEL_STATIC,
                 Surface::Mover(id) => id as i32,
                 Surface::Glass { pass, reflect } => {
                     let roll: f64 = self.rng.random();
-                    if roll < pass + reflect {
-                        // Through the pane, or mirrored off it: either way the beam goes on.
-                        from += dir * hit.range;
-                        if roll >= pass {
-                            let normal = obstacle.segment_normal().unwrap_or_else(Vector2::zeros);
-                            dir -= 2.0 * dir.dot(&normal) * normal;
-                            mirrored = true;
-                        }
-                        travelled = range;
-                        skip = Some(hit.obstacle);
+                    if path.cross_pane(roll, pass, reflect, &obstacle, hit.obstacle, hit.range) {
                         continue;
                     }
                     LABEL_STATIC
                 }
             };
-            // A mirrored beam reports its whole path as a range: a ghost behind the pane.
-            return (range, if mirrored { LABEL_SPURIOUS } else { label });
+            return (range, path.label(label));
         }
         (f64::INFINITY, LABEL_NO_RETURN)
+    }
+}
+
+/// A beam on its way through glass panes: where it goes on from, in which direction, how far it
+/// has come, the pane it just crossed and whether a pane mirrored it.
+struct BeamPath {
+    from: Point2<f64>,
+    dir: Vector2<f64>,
+    travelled: f64,
+    skip: Option<usize>,
+    mirrored: bool,
+}
+
+impl BeamPath {
+    fn new(from: Point2<f64>, dir: Vector2<f64>) -> Self {
+        Self { from, dir, travelled: 0.0, skip: None, mirrored: false }
+    }
+
+    /// With `roll` below `pass + reflect` the beam goes through the pane `index` it hit after
+    /// `hit_range` m (below `pass`) or is mirrored off it, and true is returned: it goes on.
+    fn cross_pane(&mut self, roll: f64, pass: f64, reflect: f64, pane: &Obstacle, index: usize, hit_range: f64) -> bool {
+        if roll >= pass + reflect {
+            return false;
+        }
+        self.from += self.dir * hit_range;
+        if roll >= pass {
+            let normal = pane.segment_normal().unwrap_or_else(Vector2::zeros);
+            self.dir -= 2.0 * self.dir.dot(&normal) * normal;
+            self.mirrored = true;
+        }
+        self.travelled += hit_range;
+        self.skip = Some(index);
+        true
+    }
+
+    /// The label of the surface the beam ended on; a mirrored beam reports its whole path as a
+    /// range, a ghost behind the pane.
+    fn label(&self, surface: i32) -> i32 {
+        if self.mirrored {
+            LABEL_SPURIOUS
+        } else {
+            surface
+        }
     }
 }
 
