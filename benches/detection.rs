@@ -12,14 +12,14 @@
 //! full as in steady state (it keeps `flicker_window` = 5 s of scans, 50 at 10 Hz).
 
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion};
-use dynslam_core::cluster::{euclidean, ClusterParams};
-use dynslam_core::detector::{Detector, DetectorConfig, Mode, ScanInput};
-use dynslam_core::features::Descriptor;
+use dynslam_core::detect::cluster::{euclidean, ClusterParams};
+use dynslam_core::detect::detector::{Detector, DetectorConfig, Mode, ScanInput};
+use dynslam_core::detect::features::Descriptor;
 use dynslam_core::geometry::{scan_to_global, RangeLimits};
-use dynslam_core::matching::{match_segments, MatchParams};
-use dynslam_core::roi::BoxIndex;
+use dynslam_core::detect::matching::{match_segments, MatchParams};
+use dynslam_core::detect::roi::BoxIndex;
 use dynslam_core::sim::{scenarios, SimScan, Simulator};
-use dynslam_core::visibility::{Evidence, RangeImage};
+use dynslam_core::detect::visibility::{Evidence, RangeImage};
 use std::hint::black_box;
 use std::time::Duration;
 

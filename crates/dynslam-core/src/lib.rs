@@ -15,31 +15,21 @@
 //! - [`grid`]: the occupancy grid map: log-odds cells, beam ray casting, growing or fixed bounds.
 //! - [`slam`]: 2D SLAM: correlative + Gauss-Newton scan matching, loop closure, SE(2) pose graph.
 //! - [`sim`]: worlds, movers, the lidar model and the ray caster of the simulator.
-//! - [`cluster`], [`features`], [`matching`], [`roi`], [`visibility`]: the stages of dynamic-object
-//!   detection; [`detector`] runs them, in the paper's literal mode or the improved default.
-//! - [`tracking`] and [`assignment`]: tracks of detected objects over time.
+//! - [`detect`]: dynamic-object detection (clustering, eigen-features, segment matching, the
+//!   free-space test; the paper's literal mode or the improved default) and tracking.
 //! - [`nav`]: navigation: inflated cost map with dynamic objects, grid A*, free goals, smoothing,
-//!   path conflicts and frontier exploration.
-//! - [`avoid`]: the velocity check against predicted movers between planner and robot.
+//!   path conflicts, frontier exploration, and the velocity check against predicted movers.
 //! - [`error`]: the one error enum every fallible function returns.
 
 #![warn(missing_docs)]
 
-pub mod assignment;
-pub mod avoid;
-pub mod cluster;
-pub mod detector;
-pub mod features;
+pub mod detect;
 pub mod error;
 pub mod geometry;
 pub mod grid;
-pub mod matching;
 pub mod nav;
-pub mod roi;
 pub mod sim;
 pub mod slam;
-pub mod tracking;
-pub mod visibility;
 
 pub use error::{CoreError, Result};
 pub use geometry::{Pose2, RangeLimits, ScanPoints};

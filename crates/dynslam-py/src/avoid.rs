@@ -1,6 +1,6 @@
 //! Bindings of the velocity check against predicted movers.
 
-use dynslam_core::avoid::{
+use dynslam_core::nav::avoid::{
     choose_velocity as core_choose, AvoidConfig, LethalCells, MovingObstacle,
 };
 use nalgebra::{Point2, Vector2};
@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use crate::nav::PyFlowMap;
 use crate::{to_py_err, DynslamError};
 
-/// Picks a safe velocity near `wanted` (see dynslam_core::avoid). `movers` is an (M, 6) array of
+/// Picks a safe velocity near `wanted` (see dynslam_core::nav::avoid). `movers` is an (M, 6) array of
 /// x, y, vx, vy, radius, half_length (a capsule along the velocity); `lethal` an optional (H, W) uint8 mask of static cells the robot's centre
 /// must not enter, row 0 at the bottom, its lower-left corner at `origin`. Returns
 /// (vx, vy, clearance, evasive).

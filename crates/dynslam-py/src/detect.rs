@@ -1,6 +1,6 @@
 //! Bindings of the detector and tracker.
 
-use dynslam_core::detector::{Detector, DetectorConfig, ScanInput};
+use dynslam_core::detect::detector::{Detector, DetectorConfig, ScanInput};
 use dynslam_core::RangeLimits;
 use numpy::PyReadonlyArray1;
 use pyo3::prelude::*;

@@ -5,7 +5,7 @@ use nalgebra::{Point2, Vector2};
 
 use crate::error::{finite, Result};
 use crate::nav::config::{finite_at_least, out_of_range};
-use crate::tracking::Track;
+use crate::detect::tracking::Track;
 
 /// A moving object as the navigation map sees it: a disc with a constant velocity.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,7 +87,7 @@ impl DynamicLayer {
         Ok(Self { expire_s, objects: Vec::new() })
     }
 
-    /// Records that object `id` (e.g. a [`TrackId`](crate::tracking::TrackId)'s number) was seen
+    /// Records that object `id` (e.g. a [`TrackId`](crate::detect::tracking::TrackId)'s number) was seen
     /// at `stamp` with `footprint`, replacing what was known of it.
     pub fn observe(&mut self, id: u64, stamp: f64, footprint: DynamicFootprint) -> Result<()> {
         finite("stamp", stamp)?;

@@ -22,6 +22,7 @@
 //! [`testgrid`] generates the deterministic grids of the benchmarks.
 
 pub mod astar;
+pub mod avoid;
 pub mod config;
 pub mod distance;
 pub mod dynamic;

@@ -1,7 +1,7 @@
 //! Segment matching between two scans (SegMatch's idea): each segment of the newer scan takes its
 //! nearest neighbour among the older scan's segments in descriptor space.
 
-use crate::features::Descriptor;
+use crate::detect::features::Descriptor;
 
 /// How two segments are compared.
 #[derive(Debug, Clone, Copy, PartialEq)]

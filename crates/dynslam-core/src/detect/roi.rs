@@ -3,7 +3,7 @@
 
 use nalgebra::Point2;
 
-use crate::features::Aabb;
+use crate::detect::features::Aabb;
 
 /// Points of one scan sorted by x, for box queries in O(log n + k).
 #[derive(Debug, Clone, Default)]

@@ -3,7 +3,7 @@
 //! Each scan the detector hands [`Tracker::update`] the centres of the dynamic objects it saw,
 //! in the global frame, with the scan's stamp. The tracker keeps one constant-velocity Kalman
 //! filter per object, pairs measurements with tracks by the optimal assignment of
-//! [`crate::assignment`], starts a tentative track for every measurement left over, confirms a
+//! [`crate::detect::assignment`], starts a tentative track for every measurement left over, confirms a
 //! track once it has been seen often enough and deletes tracks that have not been seen for a
 //! while. The planner reads confirmed tracks' predicted paths from [`Tracker::predictions`].
 //!
@@ -51,7 +51,7 @@ use std::fmt;
 use nalgebra::{Cholesky, Matrix2, Matrix4, Matrix4x2, Point2, Vector2, Vector4, U2};
 use serde::{Deserialize, Serialize};
 
-use crate::assignment::assign;
+use crate::detect::assignment::assign;
 use crate::error::{finite, CoreError, Result};
 
 /// Largest |coordinate| of a centre, in metres. No map is that large, and the bound (with

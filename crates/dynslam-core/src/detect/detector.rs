@@ -23,14 +23,14 @@ use std::collections::VecDeque;
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::cluster::{self, ClusterParams};
+use crate::detect::cluster::{self, ClusterParams};
 use crate::error::{finite, CoreError, Result};
-use crate::features::{Aabb, Descriptor};
+use crate::detect::features::{Aabb, Descriptor};
 use crate::geometry::{BeamDirections, Pose2, RangeLimits};
-use crate::matching::{match_segments, MatchParams};
-use crate::roi::BoxIndex;
-use crate::tracking::{Tracker, TrackerConfig};
-use crate::visibility::{Evidence, Margins, RangeImage};
+use crate::detect::matching::{match_segments, MatchParams};
+use crate::detect::roi::BoxIndex;
+use crate::detect::tracking::{Tracker, TrackerConfig};
+use crate::detect::visibility::{Evidence, Margins, RangeImage};
 
 /// Which method runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -81,7 +81,7 @@ pub struct DetectorConfig {
     /// Default 2.
     pub min_run: usize,
     /// Default mode: smallest share of the beams across an object's angular span that must
-    /// return from it (see [`beam_fill`]). Default 0.25.
+    /// return from it (see `beam_fill`). Default 0.25.
     pub min_fill: f64,
     /// Default mode: how far back (s) a place seen occupied before it was seen free marks it
     /// as flickering rather than moving. Default 5.
@@ -96,7 +96,7 @@ pub struct DetectorConfig {
     /// Default 2.
     pub min_free_scans: usize,
     /// Default mode: largest share of the kept scans that saw a moving point's place that may
-    /// have seen it occupied (see [`Detector::reached`]). A walker occupies a place for a few
+    /// have seen it occupied (see `Detector::reached`). A walker occupies a place for a few
     /// scans of the five seconds kept; a wall, however noisy, for most of them. Default 0.3.
     pub static_share: f64,
     /// Default mode: seconds after which a walker has left the place it held (a 0.4 m body at
@@ -285,7 +285,7 @@ pub struct DynamicObject {
     pub track: Option<u64>,
     /// Whether that track is confirmed.
     pub confirmed: bool,
-    /// The track's velocity (m/s), once it is known ([`crate::tracking::Track::velocity_known`]).
+    /// The track's velocity (m/s), once it is known ([`crate::detect::tracking::Track::velocity_known`]).
     pub velocity: Option<Vector2<f64>>,
 }
 
@@ -369,7 +369,7 @@ impl Detector {
         let ids = self.tracker.update(stamp, &centers)?;
         self.last_stamp = Some(stamp);
         self.moving_beams = moving_beams;
-        let travelled = |t: &crate::tracking::Track| {
+        let travelled = |t: &crate::detect::tracking::Track| {
             self.config.mode == Mode::Literal || self.config.min_travel <= 0.0 || (t.confirmed() && t.travel() >= self.config.min_travel)
         };
         let objects = found
