@@ -4,7 +4,7 @@ the same 1000 x 1000 grids and corner-to-corner queries as ``benches/astar.rs``.
     python benches/bench_astar.py            # about 15 s
     python benches/bench_astar.py --json -   # the figures as JSON too
 
-Grids: ``_core.bench_grid(kind, 1000, 1)`` for kind open, cluttered, maze (the generator of
+Grids: ``_core.testing.bench_grid(kind, 1000, 1)`` for kind open, cluttered, maze (the generator of
 ``dynslam_core::nav::testgrid``, which the criterion bench uses too); query (1, 1) -> (998, 998).
 Cost model on both sides: 8-connected, orthogonal step 1, diagonal sqrt(2), no corner cutting,
 octile heuristic. The peer is A* as a Python user would write it: the grid as a flat list, a
@@ -127,10 +127,10 @@ def main() -> int:
     print(f"grids {SIZE}x{SIZE}, seed {SEED}, query {start} -> {goal}")
     print(f"{'grid':<10} {'blocked':>8} {'cost':>12} {'path':>6} {'dynslam ms':>11} {'peer ms':>10} {'peer/dynslam':>13}")
     for kind in KINDS:
-        grid = _core.bench_grid(kind, SIZE, SEED)
+        grid = _core.testing.bench_grid(kind, SIZE, SEED)
         for _ in range(2):
-            _core.astar_grid(grid, start, goal)
-        ours_t, ours = timed(lambda: _core.astar_grid(grid, start, goal), args.reps)
+            _core.testing.astar_grid(grid, start, goal)
+        ours_t, ours = timed(lambda: _core.testing.astar_grid(grid, start, goal), args.reps)
         peer_reps = max(args.peer_reps, 10) if kind == "open" else args.peer_reps
         peer_t, peer = timed(lambda: peer_astar(grid, start, goal), peer_reps)
         assert ours is not None and peer is not None, f"{kind}: no path"

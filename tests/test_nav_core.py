@@ -198,22 +198,22 @@ def test_frontiers_and_exploration_goal() -> None:
 def test_astar_grid_and_bench_grids() -> None:
     blocked = np.zeros((3, 3), dtype=np.uint8)
     blocked[0, 1] = 1  # (ix 1, iy 0)
-    cost, cells = _core.astar_grid(blocked, (0, 0), (2, 0))
+    cost, cells = _core.testing.astar_grid(blocked, (0, 0), (2, 0))
     # Around the block without cutting its corners: up, across, down (no diagonal is allowed).
     assert cost == pytest.approx(4.0)
     assert cells.dtype == np.int64
     assert cells.tolist() == [[0, 0], [0, 1], [1, 1], [2, 1], [2, 0]]
-    cost, _ = _core.astar_grid(np.zeros((3, 3), np.uint8), (0, 0), (2, 2))
+    cost, _ = _core.testing.astar_grid(np.zeros((3, 3), np.uint8), (0, 0), (2, 2))
     assert cost == pytest.approx(2 * np.sqrt(2))
     for a, b in zip(cells[:-1], cells[1:]):
         if a[0] != b[0] and a[1] != b[1]:
             assert blocked[a[1], b[0]] == 0 and blocked[b[1], a[0]] == 0
     blocked[:, 1] = 1
-    assert _core.astar_grid(blocked, (0, 0), (2, 0)) is None
-    g = _core.bench_grid("maze", 64, 3)
+    assert _core.testing.astar_grid(blocked, (0, 0), (2, 0)) is None
+    g = _core.testing.bench_grid("maze", 64, 3)
     assert g.dtype == np.uint8 and g.shape == (64, 64)
-    assert (g == _core.bench_grid("maze", 64, 3)).all()
-    assert _core.astar_grid(g, (1, 1), (62, 62)) is not None
+    assert (g == _core.testing.bench_grid("maze", 64, 3)).all()
+    assert _core.testing.astar_grid(g, (1, 1), (62, 62)) is not None
 
 
 @pytest.mark.parametrize(
@@ -246,10 +246,10 @@ def test_astar_grid_and_bench_grids() -> None:
         (lambda: _core.first_conflict(np.zeros((3, 2)), 5, np.zeros((1, 2)), 0.5), "from_index"),
         (lambda: _core.first_conflict(np.zeros((3, 2)), 0, np.zeros((1, 2)), -0.5), "clearance"),
         (lambda: _core.first_conflict(np.zeros((3, 2)), 0, np.full((1, 2), np.nan), 0.5), "centers[0].x"),
-        (lambda: _core.astar_grid(np.zeros((3, 3), np.uint8), (3, 0), (0, 0)), "start.ix"),
-        (lambda: _core.astar_grid(np.zeros((3, 3), np.uint8), (0, 0), (0, 7)), "goal.iy"),
-        (lambda: _core.bench_grid("spiral", 64, 0), "spiral"),
-        (lambda: _core.bench_grid("open", 8, 0), "size"),
+        (lambda: _core.testing.astar_grid(np.zeros((3, 3), np.uint8), (3, 0), (0, 0)), "start.ix"),
+        (lambda: _core.testing.astar_grid(np.zeros((3, 3), np.uint8), (0, 0), (0, 7)), "goal.iy"),
+        (lambda: _core.testing.bench_grid("spiral", 64, 0), "spiral"),
+        (lambda: _core.testing.bench_grid("open", 8, 0), "size"),
         (lambda: navmap(WALL, small_obstacle_berth=float("nan")), "small_obstacle_berth"),
     ],
 )

@@ -35,5 +35,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     nav::register(m)?;
     sim::register(m)?;
     slam::register(m)?;
+    let testing = PyModule::new(m.py(), "testing")?;
+    nav::register_testing(&testing)?;
+    m.add_submodule(&testing)?;
+    // An extension's submodule is an attribute only; registering it lets
+    // `import dynslam._core.testing` (and stubtest) find it.
+    m.py().import("sys")?.getattr("modules")?.set_item("dynslam._core.testing", &testing)?;
     Ok(())
 }

@@ -574,6 +574,11 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyFlowMap>()?;
     m.add_function(wrap_pyfunction!(first_conflict, m)?)?;
     m.add_function(wrap_pyfunction!(distance_to_path, m)?)?;
+    Ok(())
+}
+
+/// The benchmarks' scaffolding, kept out of the public `_core`: `_core.testing`.
+pub(crate) fn register_testing(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(astar_grid, m)?)?;
     m.add_function(wrap_pyfunction!(bench_grid, m)?)?;
     Ok(())

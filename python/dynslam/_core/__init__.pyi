@@ -2,10 +2,34 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import Self
+
+from . import testing as testing
+
+__all__ = [
+    "DEFAULT_SCENARIO",
+    "Detector",
+    "DynslamError",
+    "FlowMap",
+    "NavMap",
+    "OccupancyGrid",
+    "SimScan",
+    "Simulator",
+    "Slam",
+    "__version__",
+    "choose_velocity",
+    "default_detector_config",
+    "default_slam_config",
+    "distance_to_path",
+    "first_conflict",
+    "scan_to_points",
+    "scenario_names",
+    "testing",
+]
 
 __version__: str
 DEFAULT_SCENARIO: str
@@ -25,6 +49,7 @@ def scan_to_points(
 def scenario_names() -> list[str]:
     """Names of the built-in scenarios, the default first."""
 
+@final
 class SimScan:
     """One simulated scan with its ground truth."""
 
@@ -48,6 +73,7 @@ class SimScan:
     def movers(self) -> list[dict[str, Any]]:
         """Per mover: id, pose, velocity, speed, hits, hit_centroid (or None)."""
 
+@final
 class Simulator:
     """A scenario's world, movers and lidar; produces scans with ground truth."""
 
@@ -99,10 +125,11 @@ class Simulator:
 def default_detector_config() -> str:
     """The Rust core's default detector configuration as JSON."""
 
+@final
 class Detector:
     """The streaming detector of dynamic objects, with its tracker."""
 
-    def __init__(self, config_json: str = "{}", source: str = "config") -> None: ...
+    def __new__(cls, config_json: str = "{}", source: str = "config") -> Self: ...
     def config_json(self) -> str: ...
     def update(
         self,
@@ -122,6 +149,7 @@ class Detector:
     def predictions(self, horizon: float, step: float) -> list[tuple[int, npt.NDArray[np.float64]]]:
         """Predicted positions of confirmed tracks every ``step`` s up to ``horizon`` s."""
 
+@final
 class OccupancyGrid:
     """A 2-D occupancy grid of log-odds cells, row 0 at the bottom (y up, ROS convention).
 
@@ -129,22 +157,20 @@ class OccupancyGrid:
     it is fixed and beams are clipped to it.
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         resolution: float = 0.05,
         *,
         bounds: tuple[float, float, float, float] | list[float] | None = None,
         log_odds_hit: float | None = None,
         log_odds_miss: float | None = None,
-        clamp_min: float = -5.0,
+        clamp_min: float = ...,
         clamp_max: float = 5.0,
-        max_free_range: float = 5.0,
+        max_free_range: float = ...,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
         free_stop: float = 0.1,
-        small_obstacle_size: float = 0.0,
-        small_obstacle_berth: float = 0.0,
-    ) -> None: ...
+    ) -> Self: ...
     def integrate(
         self,
         ranges: npt.NDArray[np.float64],
@@ -182,10 +208,11 @@ class OccupancyGrid:
     def cell_to_world(self, ix: int, iy: int) -> tuple[float, float]: ...
     def clear(self) -> None: ...
 
+@final
 class Slam:
     """The streaming 2D SLAM of the Rust core (see dynslam.slam)."""
 
-    def __init__(self, config_json: str = "{}", source: str = "config") -> None: ...
+    def __new__(cls, config_json: str = "{}", source: str = "config") -> Self: ...
     def config_json(self) -> str: ...
     def update(
         self,
@@ -216,14 +243,15 @@ def default_slam_config() -> str:
 # --------------------------------------------------------------------------------------------
 # Navigation (crates/dynslam-py/src/nav.rs)
 
+@final
 class NavMap:
     """The navigation cost map: inflated obstacles, unknown space per policy, dynamic objects;
     plans with A* (8-connected, octile, no corner cutting). ``unknown`` is "free", "lethal" or
     a cost in [0, 1] (default 0.5). Blobs of occupied cells at most ``small_obstacle_size`` m
     across (a person standing) are kept ``small_obstacle_berth`` m further off (default: none)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         grid: OccupancyGrid,
         *,
         robot_radius: float = 0.3,
@@ -233,10 +261,9 @@ class NavMap:
         unknown: str | float | None = None,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
-        free_stop: float = 0.1,
         small_obstacle_size: float = 0.0,
         small_obstacle_berth: float = 0.0,
-    ) -> None: ...
+    ) -> Self: ...
     @staticmethod
     def from_classes(
         values: npt.NDArray[np.int8],
@@ -250,7 +277,6 @@ class NavMap:
         unknown: str | float | None = None,
         occupied_threshold: float = 0.65,
         free_threshold: float = 0.35,
-        free_stop: float = 0.1,
         small_obstacle_size: float = 0.0,
         small_obstacle_berth: float = 0.0,
     ) -> NavMap:
@@ -294,8 +320,10 @@ class NavMap:
         min_size: int = 5,
         travel_weight: float = 1.0,
         sensor_range: float = 3.0,
+        exclude: list[tuple[float, float, float]] = ...,
     ) -> dict[str, Any] | None:
-        """target, cell, score, gain (m²), travel_cost (m), group, groups, candidates; None when done."""
+        """target, cell, score, gain (m²), travel_cost (m), group, groups, candidates; None when
+        done. ``exclude``: discs (x, y, radius) whose frontier targets are left out."""
     def frontiers(self) -> list[dict[str, Any]]:
         """Per group: cells ((k, 2) float64), size, centroid (x, y), target (x, y)."""
 
@@ -308,20 +336,13 @@ def first_conflict(
     """(object_index, path_index, distance) of the first segment ahead within ``clearance``."""
 
 def distance_to_path(path: npt.NDArray[np.float64], from_index: int, x: float, y: float) -> tuple[float, int] | None: ...
-def astar_grid(
-    blocked: npt.NDArray[np.uint8], start: tuple[int, int], goal: tuple[int, int]
-) -> tuple[float, npt.NDArray[np.int64]] | None:
-    """A* on a binary grid (non-zero blocked), GIL released: (cost, cells (n, 2) of (ix, iy))."""
-
-def bench_grid(kind: str, size: int, seed: int) -> npt.NDArray[np.uint8]:
-    """The benchmark grid "open", "cluttered" or "maze" (1 blocked), as benches/astar.rs uses."""
-
 # --- velocity check against predicted movers (dynslam_core::avoid) ------------------------------
 
+@final
 class FlowMap:
     """Where and which way people and vehicles have been seen moving, per cell and heading."""
 
-    def __init__(self, resolution: float = 0.2, min_seconds: float = 1.0) -> None: ...
+    def __new__(cls, resolution: float = 0.2, min_seconds: float = 1.0) -> Self: ...
     def record(self, positions: npt.NDArray[np.float64], velocities: npt.NDArray[np.float64], seconds: float) -> None:
         """Adds ``seconds`` of motion for each row of positions (N, 2) at velocities (N, 2)."""
     def predict(
@@ -337,7 +358,7 @@ def choose_velocity(
     movers: npt.NDArray[np.float64],
     previous: tuple[float, float] | None = None,
     lethal: npt.NDArray[np.uint8] | None = None,
-    origin: tuple[float, float] = (0.0, 0.0),
+    origin: tuple[float, float] = ...,
     resolution: float = 0.05,
     flow: FlowMap | None = None,
     robot_radius: float = 0.3,
