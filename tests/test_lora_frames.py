@@ -1,4 +1,5 @@
-"""LoRa command link, the pieces: COBS, CRC, frames, replay guard, airtime, duty cycle, keys."""
+"""LoRa command link, the pieces: COBS, CRC, frames, replay guard, counter files, airtime, duty
+cycle, keys."""
 
 from __future__ import annotations
 
@@ -16,13 +17,17 @@ from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airti
 from dynslam.robot.frames import (
     Ack,
     AckResult,
+    CounterFileError,
     Deframer,
     FileCounter,
     Frame,
     FrameError,
     Heartbeat,
+    JoinAccept,
+    JoinRequest,
     Mode,
     ReplayGuard,
+    SessionReset,
     Status,
     StatusRequest,
     Stop,
@@ -32,6 +37,7 @@ from dynslam.robot.frames import (
     cobs_encode,
     decode_frame,
     encode_frame,
+    frame_ref,
 )
 from dynslam.robot.keys import KeyFileError, load_key, write_key_file
 
@@ -49,6 +55,9 @@ MESSAGES = [
     Heartbeat(),
     Ack(123456, AckResult.DUPLICATE),
     STATUS,
+    JoinRequest(bytes(range(1, 17))),
+    JoinAccept(bytes(range(1, 17)), bytes(range(0xF0, 0x100))),
+    SessionReset(77, b"\x00\x01\x02\x03\x04\x05\x06\x07"),
 ]
 
 
@@ -120,6 +129,30 @@ def test_frame_sizes_on_the_air() -> None:
     full = Waypoints(1, 0, True, tuple((1.0, 2.0, None) for _ in range(9)))
     assert len(encode_frame(full, 1, KEY)) == 58
     assert fr.MAX_PAYLOAD_BYTES == 40
+    # The handshake: a 16-byte nonce each way, one E32 packet each.
+    nonce = b"\x01" * 16
+    assert len(encode_frame(JoinRequest(nonce), 1, KEY)) == 34
+    assert len(encode_frame(JoinAccept(nonce, nonce), 1, KEY)) == 50
+    assert len(encode_frame(SessionReset(1, b"\x01" * 8), 1, KEY)) == 30
+    with pytest.raises(FrameError, match="host_nonce of 8 bytes"):
+        encode_frame(JoinRequest(b"\x01" * 8), 1, KEY)
+
+
+def test_keys_are_chosen_per_type_and_a_failed_tag_names_its_frame() -> None:
+    session = os.urandom(32)
+    keys = lambda t: (KEY,) if t in fr.HANDSHAKE_TYPES else (os.urandom(32), session)  # noqa: E731
+    frame = decode_frame(encode_frame(Stop(), 9, session), keys)
+    assert frame.key_index == 1 and frame.message == Stop()
+    assert decode_frame(encode_frame(JoinRequest(b"\x02" * 16), 3, KEY), keys).key_index == 0
+    # A command under the long-term key is not accepted: only the handshake is.
+    data = encode_frame(Velocity(0.4, 0, 0), 5, KEY)
+    with pytest.raises(FrameError, match="another session") as exc:
+        decode_frame(data, keys)
+    assert exc.value.reason == "mac" and exc.value.ref == (Velocity.TYPE, 5, frame_ref(data)[1])
+    assert frame_ref(data)[0] == 5
+    with pytest.raises(FrameError) as exc:  # no session key at all
+        decode_frame(data, lambda t: ())
+    assert exc.value.reason == "mac"
 
 
 def test_values_that_do_not_fit_are_refused_when_encoding() -> None:
@@ -253,11 +286,65 @@ def test_file_counter_never_repeats_across_restarts(tmp_path) -> None:
     used = [c.next() for _ in range(13)]
     assert used == list(range(1, 14))
     assert int(path.read_text()) == 20  # reserved up to
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tx.counter"]  # no temporary left
     c2 = FileCounter(path, reserve=10)  # restart (or crash) after 13
     assert c2.next() == 21
-    path.write_text("junk")
-    with pytest.raises(FrameError, match="integer"):
+    path.write_text(f"{2**32 - 1}\n")  # the last value: valid, and used up
+    with pytest.raises(FrameError, match="exhausted"):
+        FileCounter(path).next()
+
+
+@pytest.mark.parametrize(("content", "problem"), [
+    (b"abc", r"holds 'abc', not an integer 0\.\.4294967295"),
+    (b"99999999999", r"counter 99999999999 is beyond the u32 range"),
+    (b"-5", r"holds '-5', not an integer"),
+    (b"12 13", r"holds '12 13', not an integer"),
+    (b"", r"the counter file is empty"),
+    (b"\xff\xfe7", r"holds '\\xff\\xfe7', not an integer"),
+])
+def test_a_bad_counter_file_is_a_one_line_error_naming_it(tmp_path, content: bytes,
+                                                          problem: str) -> None:
+    path = tmp_path / "rx.counter"
+    path.write_bytes(content)
+    with pytest.raises(CounterFileError, match=problem) as exc:
         FileCounter(path)
+    message = str(exc.value)
+    assert message.startswith(f"{path}: ") and "\n" not in message
+    # The project's error: the command line turns it into exit status 2.
+    assert isinstance(exc.value, DynslamError)
+
+
+def test_counter_file_writes_are_atomic(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "tx.counter"
+    c = FileCounter(path, reserve=4)
+    assert [c.next() for _ in range(4)] == [1, 2, 3, 4] and path.read_text() == "4\n"
+    seen: list[tuple[str, str]] = []
+    replace = os.replace
+
+    def spy(src, dst):
+        # The new value is complete in a temporary file of the same folder before the rename.
+        assert os.path.dirname(src) == str(tmp_path) and open(src).read() == "8\n"
+        assert path.read_text() == "4\n"
+        seen.append((os.path.basename(src), os.path.basename(dst)))
+        replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", spy)
+    assert c.next() == 5 and path.read_text() == "8\n" and len(seen) == 1
+    monkeypatch.setattr(os, "replace", replace)
+
+    def broken(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", broken)
+    for _ in range(3):
+        c.next()  # 6, 7, 8 were reserved already: no write
+    with pytest.raises(CounterFileError, match=r"tx.counter: cannot write the counter file: No "
+                       r"space left on device"):
+        c.next()  # 9 is not on disk: not handed out
+    monkeypatch.setattr(os, "replace", replace)
+    assert path.read_text() == "8\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tx.counter"]
+    assert c.next() == 10 and path.read_text() == "13\n"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,7 +1,10 @@
 """LoRa command link end to end over the simulated modem (``lorasim://``): delivery, retries,
 duplicates, faults (loss, corruption, replay, wrong key, silence), watchdog, duty cycle.
 
-All but two tests run on a virtual clock, polled in small steps: deterministic and fast."""
+All but two tests run on a virtual clock, polled in small steps: deterministic and fast. The
+session handshake itself (restarts, loss, a man in the middle) is tested in
+tests/test_lora_session.py; here each rig opens its session first and then forgets the
+handshake's counts, so that the figures are those of the commands."""
 
 from __future__ import annotations
 
@@ -18,8 +21,8 @@ import dynslam.robot  # noqa: F401  (registers lorasim://)
 from dynslam.robot import lorasim
 from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
 from dynslam.robot.frames import Heartbeat, Mode, Velocity, encode_frame
-from dynslam.robot.link import CommandLink
-from dynslam.robot.robot_side import RobotEndpoint, Twist
+from dynslam.robot.link import CommandLink, LinkStats
+from dynslam.robot.robot_side import RobotEndpoint, RobotStats, Twist
 
 KEY = os.urandom(32)
 DT = 0.005
@@ -68,6 +71,11 @@ class Rig:
         self.robot = RobotEndpoint(self.robot_port, KEY, on_command=self.commands.append,
                                    clock=self.clock, **kw)
         self.host_polling = True
+        assert self.run(30.0, until=lambda: self.link.session_established), "no session"
+        self.handshake_stats = (self.link.stats, self.robot.stats)
+        self.link.stats = LinkStats()
+        self.robot.stats = RobotStats()
+        self.host_port.written.clear()
 
     def run(self, seconds: float = 10.0, until: Callable[[], bool] | None = None) -> bool:
         end = self.clock.t + seconds
@@ -292,7 +300,8 @@ def test_out_of_order_chunk_is_refused() -> None:
 
 
 def test_retries_are_acknowledged_again_not_executed_again() -> None:
-    rig = Rig("dup", robot_opts="loss=1.0")  # every ack lost
+    rig = Rig("dup")
+    rig.channel.sides["robot"].config.loss = 1.0  # every ack lost
     p = rig.link.send_velocity(0.2, 0.0, 0.0)
     rig.run(10.0, until=lambda: p.done)
     assert not p.ok and p.attempts == 4 and "after 4 attempts" in p.error
@@ -364,6 +373,10 @@ def test_replayed_and_forged_frames_are_rejected() -> None:
     st = rig.robot.stats
     assert st.executed == executed and rig.robot.setpoint == Twist()
     assert st.rejected["mac"] == 5
+    # The robot asked whoever sent them to join again; the link, which did not send them,
+    # kept its session (stale: those resets, and the acks of the duplicates).
+    assert st.resets_sent == 5 and rig.link.stats.stale_replies == 5 + st.duplicates
+    assert rig.link.stats.session_resets == 0 and rig.link.session_established
     assert st.rejected["replay"] + st.duplicates == 9 and st.duplicates <= 4
     assert rig.commands == [Velocity(0.1, 0, 0), Velocity(0.2, 0, 0), Velocity(0.0, 0, 0)]
     # The link still works: its counter is above all of that.
@@ -428,13 +441,14 @@ def test_the_link_learns_of_a_watchdog_stop_and_resends_the_same_setpoint() -> N
 
 def test_duty_cycle_budget_is_enforced() -> None:
     clock = Clock()
-    budget = DutyCycleBudget(0.01, window_s=10.0, clock=clock)  # 0.1 s on air per 10 s
-    rig = Rig("duty", link_kw={"budget": budget})
+    budget = DutyCycleBudget(0.01, window_s=20.0, clock=clock)  # 0.2 s on air per 20 s
+    rig = Rig("duty", link_kw={"budget": budget})  # the handshake: 77.1 + 51.5 ms
     budget.clock = rig.clock
+    assert budget.used_s() == pytest.approx(lora_airtime_s(34) + lora_airtime_s(18))
     p = rig.link.send_velocity(0.3, 0, 0)  # 61.7 ms
     rig.run(1.0, until=lambda: p.done)
     assert p.ok
-    with pytest.raises(DutyCycleExceeded, match=r"Velocity .* would exceed 1.0% of 10 s"):
+    with pytest.raises(DutyCycleExceeded, match=r"Velocity .* would exceed 1.0% of 20 s"):
         rig.link.send_velocity(0.4, 0, 0)
     assert rig.link.budget_exhausted and rig.link.stats.budget_refusals == 1
     with pytest.raises(DutyCycleExceeded):
@@ -442,24 +456,26 @@ def test_duty_cycle_budget_is_enforced() -> None:
     rig.run(3.0)  # no heartbeats fit either: the robot stops by its watchdog
     assert rig.robot.mode == Mode.WATCHDOG_STOP
     assert budget.used_s() <= budget.allowed_s
-    rig.run(10.0)  # the window has moved on
+    rig.run(20.0)  # the window has moved on
     p = rig.link.stop()
     rig.run(1.0, until=lambda: p.done)
     assert p.ok
 
 
-def test_robot_remembers_counters_across_restarts(tmp_path) -> None:
-    rig = Rig("restart", robot_kw={"rx_state_path": tmp_path / "rx"})
+def test_a_restarted_robot_rejects_frames_from_before_its_restart() -> None:
+    # No state on disk: the frame's session is gone with the restart, so its tag fails.
+    rig = Rig("restart")
     p = rig.link.send_velocity(0.2, 0, 0)
     rig.run(2.0, until=lambda: p.done)
     old = rig.host_port.written[0]
     rig.robot_port.close()
     port = serial.serial_for_url("lorasim://restart?side=robot")
-    robot = RobotEndpoint(port, KEY, clock=rig.clock, rx_state_path=tmp_path / "rx")
+    robot = RobotEndpoint(port, KEY, clock=rig.clock)
     rig.host_port.port.write(old)
     rig.clock.t += 1.0
     robot.poll()
-    assert robot.stats.rejected["replay"] == 1 and robot.mode == Mode.IDLE
+    assert robot.stats.rejected["mac"] == 1 and robot.stats.executed == 0
+    assert robot.mode == Mode.IDLE and robot.setpoint == Twist()
 
 
 def test_threads_in_real_time() -> None:
@@ -471,6 +487,7 @@ def test_threads_in_real_time() -> None:
     link.start()
     robot.start()
     try:
+        assert link.wait_session(3.0) and link.session_id == robot.session_id
         p = link.send_velocity(0.25, 0.1, 0.0)
         assert p.wait(3.0) and p.ok
         assert 0.2 < p.latency_s < 1.5

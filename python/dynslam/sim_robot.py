@@ -24,6 +24,10 @@ velocities, the smallest gap between the robot's footprint (``robot_radius``, 0.
 person's (0.25 m; carts 0.7 m), collisions (footprints closer than 0.1 m, counted once per
 contact), watchdog stops, distance driven.
 
+The robot's end keeps nothing on disk: the link's session handshake
+(``docs/command-link-session.md``) is what makes frames recorded before a restart of either
+process useless after it, and what lets a restarted ``dynslam live`` take over again.
+
 ``radio_url`` is any pyserial URL: ``lorasim://name?side=robot`` is an in-process simulated
 modem (the host's end must live in the same process); for two processes (two terminals) use a
 serial pair, e.g. ``socat -d -d pty,raw,echo=0 pty,raw,echo=0`` and the two ``/dev/pts/N``
@@ -299,6 +303,7 @@ class SimulatedRobot:
             "duplicates": st.duplicates,
             "heartbeats": st.heartbeats,
             "rejected": dict(st.rejected),
+            "sessions": st.sessions,
             "replies": st.replies,
             "airtime_s": st.airtime_s,
         }

@@ -2,6 +2,8 @@
 
 - :mod:`dynslam.robot.frames`: frame layout (COBS, CRC-16, truncated HMAC-SHA256, counter),
   message types;
+- :mod:`dynslam.robot.session`: the session handshake's key schedule (HKDF-SHA256 of the
+  long-term key and both ends' nonces; ``docs/command-link-session.md``);
 - :mod:`dynslam.robot.airtime`: LoRa airtime and the duty-cycle budget;
 - :mod:`dynslam.robot.keys`: the shared key from a file or ``$DYNSLAM_LORA_KEY``;
 - :mod:`dynslam.robot.link`: :class:`CommandLink`, the host's end;
@@ -17,10 +19,14 @@ from dynslam.robot.frames import (
     Ack,
     AckResult,
     Counter,
+    CounterFileError,
     FileCounter,
     FrameError,
     Heartbeat,
+    JoinAccept,
+    JoinRequest,
     Mode,
+    SessionReset,
     Status,
     StatusRequest,
     Stop,
@@ -41,11 +47,14 @@ __all__ = [
     "AckResult",
     "CommandLink",
     "Counter",
+    "CounterFileError",
     "DutyCycleBudget",
     "DutyCycleExceeded",
     "FileCounter",
     "FrameError",
     "Heartbeat",
+    "JoinAccept",
+    "JoinRequest",
     "KeyFileError",
     "LinkError",
     "LinkStats",
@@ -53,6 +62,7 @@ __all__ = [
     "Pending",
     "RobotEndpoint",
     "RobotStats",
+    "SessionReset",
     "Status",
     "StatusRequest",
     "Stop",

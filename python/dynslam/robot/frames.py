@@ -5,7 +5,7 @@ Frame layout (all multi-byte integers little-endian)::
     offset  size  field
     0       1     version (1)
     1       1     message type (0x01..0x7F: host -> robot, 0x81..0xFF: robot -> host)
-    2       4     counter, u32, strictly increasing per sender (0 is never sent)
+    2       4     counter, u32, strictly increasing per sender and session (0 is never sent)
     6       n     payload (0..40 bytes, layout per type, see the message classes)
     6+n     8     tag = HMAC-SHA256(key, b"dynslam-lora/1" + bytes 0..6+n)[:8]
     14+n    2     CRC-16/CCITT (poly 0x1021, init 0xFFFF) of bytes 0..14+n, little-endian
@@ -14,6 +14,12 @@ On the wire the frame is COBS-encoded and followed by one 0x00 delimiter: at mos
 56 + 1 (COBS overhead) + 1 = 58 bytes, one E32 air packet. The receiver checks, in order: COBS,
 length, CRC, version, type, direction, tag (in constant time), payload; then, with state, the
 counter (:class:`ReplayGuard`). Everything a decoder raises is a :class:`FrameError`.
+
+Which ``key`` tags a frame depends on its type: the session handshake (:class:`JoinRequest`,
+:class:`JoinAccept`, :class:`SessionReset`; types 0x10, 0x90, 0x91) is tagged with the long-term
+key, every other frame with the session key the handshake derived (:mod:`dynslam.robot.session`;
+the handshake is described in ``docs/command-link-session.md``). :func:`decode_frame` takes the
+candidate keys per type.
 
 Units on the air: velocities in mm/s and mrad/s (int16), waypoints in cm (int16, +-327 m),
 angles in 1e-4 rad (int16), pose in mm (int32).
@@ -28,7 +34,9 @@ import hmac
 import math
 import os
 import struct
+import tempfile
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar, Union
@@ -41,17 +49,24 @@ __all__ = [
     "MAX_RAW_BYTES",
     "OVERHEAD_BYTES",
     "VERSION",
+    "HANDSHAKE_TYPES",
+    "NONCE_BYTES",
     "Ack",
     "AckResult",
     "Deframer",
     "Counter",
+    "CounterFileError",
     "FileCounter",
     "Frame",
     "FrameError",
     "Heartbeat",
+    "JoinAccept",
+    "JoinRequest",
+    "KeySource",
     "Message",
     "Mode",
     "ReplayGuard",
+    "SessionReset",
     "Status",
     "StatusRequest",
     "Stop",
@@ -62,6 +77,7 @@ __all__ = [
     "crc16",
     "decode_frame",
     "encode_frame",
+    "frame_ref",
     "message_types",
 ]
 
@@ -76,6 +92,8 @@ CRC_BYTES = 2
 OVERHEAD_BYTES = HEADER_BYTES + TAG_BYTES + CRC_BYTES
 MAX_PAYLOAD_BYTES = MAX_RAW_BYTES - OVERHEAD_BYTES  # 40
 MAX_COUNTER = 0xFFFF_FFFF
+#: Bytes of each side's handshake nonce (128 bits: a repeat is never expected).
+NONCE_BYTES = 16
 _MAC_CONTEXT = b"dynslam-lora/1"
 _HEADER = struct.Struct("<BBI")
 
@@ -88,16 +106,22 @@ class FrameError(DynslamError):
     fit its field, when encoding); ``offset`` is the byte offset concerned (in the COBS-encoded
     bytes for ``"cobs"``, in the decoded frame otherwise) or ``None``. :attr:`category` folds
     the reasons into the link's counters: ``crc``, ``mac``, ``replay``, ``malformed``.
+
+    ``ref``, for reason ``"mac"`` only: (type, counter, tag) of the frame that did not
+    authenticate, so that the receiver can name it in a :class:`SessionReset`.
     """
 
-    def __init__(self, message: str, reason: str, offset: int | None = None) -> None:
+    def __init__(self, message: str, reason: str, offset: int | None = None, *,
+                 ref: tuple[int, int, bytes] | None = None) -> None:
         self.reason = reason
         self.offset = offset
+        self.ref = ref
         where = f"byte {offset}: " if offset is not None else ""
         super().__init__(f"{where}{message}")
 
     @property
     def category(self) -> str:
+        """The link counter this error goes to: ``crc``, ``mac``, ``replay`` or ``malformed``."""
         return self.reason if self.reason in ("crc", "mac", "replay") else "malformed"
 
 
@@ -164,7 +188,7 @@ def crc16(data: bytes) -> int:
 class Mode(enum.IntEnum):
     """What the robot is doing, as it reports in :class:`Status`."""
 
-    IDLE = 0  #: no setpoint (at start, or a waypoint path finished)
+    IDLE = 0  #: no setpoint (at start, a waypoint path finished, or a new session began)
     VELOCITY = 1  #: following a velocity setpoint
     WAYPOINTS = 2  #: following a waypoint path
     STOPPED = 3  #: stopped by a Stop command
@@ -442,14 +466,97 @@ class Status:
                    bool(flags & 1), left)
 
 
-Message = Union[Velocity, Waypoints, Stop, StatusRequest, Heartbeat, Ack, Status]
+def _nonce(value: bytes, name: str) -> bytes:
+    value = bytes(value)
+    if len(value) != NONCE_BYTES:
+        raise FrameError(f"{name} of {len(value)} bytes; a nonce has {NONCE_BYTES}", "range")
+    return value
+
+
+@dataclass(frozen=True)
+class JoinRequest:
+    """Session handshake, host -> robot: "open a session with my fresh nonce". Tagged with the
+    long-term key; its counter is the host's join round (the robot cannot check it after a
+    restart: freshness comes from the nonces). Payload: host_nonce (16 bytes)."""
+
+    host_nonce: bytes
+    TYPE: ClassVar[int] = 0x10
+
+    def pack(self) -> bytes:
+        """The payload (raises :class:`FrameError` for a field of the wrong size)."""
+        return _nonce(self.host_nonce, "host_nonce")
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> JoinRequest:
+        """From the payload (its size checked by :func:`decode_frame`)."""
+        return cls(bytes(payload))
+
+
+@dataclass(frozen=True)
+class JoinAccept:
+    """Session handshake, robot -> host: the host's nonce echoed (binding the answer to that
+    request) and the robot's fresh nonce. Tagged with the long-term key. Payload: host_nonce,
+    robot_nonce (16 bytes each)."""
+
+    host_nonce: bytes
+    robot_nonce: bytes
+    TYPE: ClassVar[int] = 0x90
+
+    def pack(self) -> bytes:
+        """The payload (raises :class:`FrameError` for a field of the wrong size)."""
+        return _nonce(self.host_nonce, "host_nonce") + _nonce(self.robot_nonce, "robot_nonce")
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> JoinAccept:
+        """From the payload (its size checked by :func:`decode_frame`)."""
+        return cls(bytes(payload[:NONCE_BYTES]), bytes(payload[NONCE_BYTES:]))
+
+
+@dataclass(frozen=True)
+class SessionReset:
+    """Robot -> host: "I could not authenticate your frame ``counter`` (tag ``tag``) under any
+    session I hold: join again" (after a robot restart; LoRaWAN's ForceRejoinReq plays this
+    part). Naming the frame lets the host ignore resets for frames it did not send in its
+    current session (replayed resets, resets provoked by an attacker's frames). Tagged with the
+    long-term key. Payload: counter u32, tag (8 bytes)."""
+
+    counter: int
+    tag: bytes
+    TYPE: ClassVar[int] = 0x91
+    _S: ClassVar[struct.Struct] = struct.Struct(f"<I{TAG_BYTES}s")
+
+    def pack(self) -> bytes:
+        """The payload (raises :class:`FrameError` for a field of the wrong size)."""
+        if len(self.tag) != TAG_BYTES:
+            raise FrameError(f"tag of {len(self.tag)} bytes; a tag has {TAG_BYTES}", "range")
+        return self._S.pack(_u32(self.counter, "counter"), bytes(self.tag))
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> SessionReset:
+        """From the payload (its size checked by :func:`decode_frame`)."""
+        counter, tag = cls._S.unpack(payload)
+        return cls(counter, tag)
+
+
+Message = Union[Velocity, Waypoints, Stop, StatusRequest, Heartbeat, Ack, Status, JoinRequest,
+                JoinAccept, SessionReset]
 _TYPES: dict[int, type] = {cls.TYPE: cls for cls in
-                           (Velocity, Waypoints, Stop, StatusRequest, Heartbeat, Ack, Status)}
-#: Payload size per type: an int (fixed) or (min, max).
+                           (Velocity, Waypoints, Stop, StatusRequest, Heartbeat, Ack, Status,
+                            JoinRequest, JoinAccept, SessionReset)}
+#: Payload size per type: (min, max).
 _SIZES: dict[int, tuple[int, int]] = {
     Velocity.TYPE: (6, 6), Waypoints.TYPE: (4, MAX_PAYLOAD_BYTES), Stop.TYPE: (0, 0),
     StatusRequest.TYPE: (0, 0), Heartbeat.TYPE: (0, 0), Ack.TYPE: (5, 5), Status.TYPE: (29, 29),
+    JoinRequest.TYPE: (NONCE_BYTES, NONCE_BYTES),
+    JoinAccept.TYPE: (2 * NONCE_BYTES, 2 * NONCE_BYTES),
+    SessionReset.TYPE: (4 + TAG_BYTES, 4 + TAG_BYTES),
 }
+#: The types tagged with the long-term key (the session handshake); all others carry the
+#: session key.
+HANDSHAKE_TYPES = frozenset({JoinRequest.TYPE, JoinAccept.TYPE, SessionReset.TYPE})
+#: A decoding key: one key for every type, or a function giving the candidate keys for a type
+#: (tried in order; :attr:`Frame.key_index` says which one matched).
+KeySource = Union[bytes, Callable[[int], Sequence[bytes]]]
 
 
 def message_types() -> dict[int, type]:
@@ -464,10 +571,12 @@ def from_robot(msg_type: int) -> bool:
 
 @dataclass(frozen=True)
 class Frame:
-    """A decoded, authenticated frame (its counter not yet checked against replays)."""
+    """A decoded, authenticated frame (its counter not yet checked against replays).
+    ``key_index``: which of the candidate keys authenticated it (0 for a single key)."""
 
     counter: int
     message: Message
+    key_index: int = 0
 
     @property
     def fingerprint(self) -> tuple[int, bytes]:
@@ -492,10 +601,21 @@ def encode_frame(message: Message, counter: int, key: bytes) -> bytes:
     return out
 
 
-def decode_frame(data: bytes, key: bytes, *, expect_from_robot: bool | None = None) -> Frame:
+def frame_ref(data: bytes) -> tuple[int, bytes]:
+    """(counter, tag) of a frame this end encoded (:func:`encode_frame`'s output): what a
+    :class:`SessionReset` names it by."""
+    raw = cobs_decode(bytes(data).rstrip(b"\x00"))
+    (counter,) = struct.unpack_from("<I", raw, 2)
+    return counter, raw[-CRC_BYTES - TAG_BYTES:-CRC_BYTES]
+
+
+def decode_frame(data: bytes, key: KeySource, *,
+                 expect_from_robot: bool | None = None) -> Frame:
     """Decode one frame (COBS bytes, with or without the trailing 0x00) and check its CRC and
-    tag. ``expect_from_robot``: reject frames of the other direction (reason ``"direction"``:
-    a reflected frame). Raises :class:`FrameError` and nothing else."""
+    tag. ``key``: the key, or a function of the type byte giving the candidate keys (none: the
+    frame cannot be authenticated, reason ``"mac"``). ``expect_from_robot``: reject frames of
+    the other direction (reason ``"direction"``: a reflected frame). Raises
+    :class:`FrameError` and nothing else."""
     data = bytes(data)
     if data.endswith(b"\x00"):
         data = data[:-1]
@@ -526,9 +646,15 @@ def decode_frame(data: bytes, key: bytes, *, expect_from_robot: bool | None = No
     if expect_from_robot is not None and from_robot(msg_type) != expect_from_robot:
         raise FrameError(f"message type 0x{msg_type:02x} travels the other way", "direction", 1)
     body_end = n - CRC_BYTES - TAG_BYTES
-    if not hmac.compare_digest(raw[body_end:n - CRC_BYTES], _tag(key, raw[:body_end])):
-        raise FrameError("authentication tag does not match (wrong key or forged frame)", "mac",
-                         body_end)
+    tag = raw[body_end:n - CRC_BYTES]
+    keys = (key,) if isinstance(key, (bytes, bytearray)) else tuple(key(msg_type))
+    # Which key matched is no secret (it says which session a frame belongs to): stopping at
+    # the first match leaks nothing the type byte and the traffic do not.
+    index = next((i for i, k in enumerate(keys)
+                  if hmac.compare_digest(tag, _tag(k, raw[:body_end]))), None)
+    if index is None:
+        raise FrameError("authentication tag does not match (wrong key, another session or a "
+                         "forged frame)", "mac", body_end, ref=(msg_type, counter, bytes(tag)))
     if counter == 0:
         raise FrameError("counter 0 is never sent", "payload", 2)
     payload = raw[HEADER_BYTES:body_end]
@@ -543,7 +669,7 @@ def decode_frame(data: bytes, key: bytes, *, expect_from_robot: bool | None = No
         raise
     except (struct.error, ValueError) as exc:  # pragma: no cover - sizes are checked above
         raise FrameError(f"{cls.__name__} payload: {exc}", "payload", HEADER_BYTES) from None
-    return Frame(counter, message)
+    return Frame(counter, message, index)
 
 
 class Deframer:
@@ -561,6 +687,7 @@ class Deframer:
         self._overlong = False
 
     def feed(self, data: bytes) -> list[bytes | FrameError]:
+        """The frames completed by ``data`` (without their delimiter), in order."""
         out: list[bytes | FrameError] = []
         start = 0
         while True:
@@ -600,6 +727,7 @@ class ReplayGuard:
         self._duplicates = 0
 
     def check(self, frame: Frame) -> str:
+        """``"fresh"`` or ``"duplicate"`` (see the class); raises :class:`FrameError`."""
         if frame.counter > self.last:
             self.last = frame.counter
             self._fingerprint = frame.fingerprint
@@ -616,9 +744,9 @@ class ReplayGuard:
 class Counter:
     """A sender's frame counter, in memory: 1, 2, 3, ... (``start`` is the last value used).
 
-    Without persistence a restarted sender counts from ``start`` again and its receiver, which
-    remembers the highest counter accepted, rejects it as a replay until the counter passes
-    that value: use :class:`FileCounter` (or give ``start``) for a sender that restarts."""
+    The link keeps one per session and direction (:mod:`dynslam.robot.session`): a new session
+    has a new key, so counting from 0 again cannot be mistaken for a replay. A sender that must
+    keep one counter across restarts under one key uses :class:`FileCounter`."""
 
     def __init__(self, start: int = 0) -> None:
         if not 0 <= start <= MAX_COUNTER:
@@ -627,6 +755,8 @@ class Counter:
         self._lock = threading.Lock()
 
     def next(self) -> int:
+        """The next value (the first is ``start + 1``); raises :class:`FrameError` when the
+        u32 is used up."""
         with self._lock:
             if self.last >= MAX_COUNTER:
                 raise FrameError("frame counter exhausted (2**32 - 1 frames): use a new key",
@@ -636,40 +766,85 @@ class Counter:
             return self.last
 
     def _advanced(self, value: int) -> None:
-        pass
+        """Hook for :class:`FileCounter`: called with each value before it is handed out."""
+
+
+class CounterFileError(DynslamError):
+    """A counter-state file that cannot be read or written. The message is one line starting
+    with the file's path and saying what is wrong (the command line exits with status 2)."""
 
 
 class FileCounter(Counter):
     """A counter persisted across restarts (and crashes) in a small text file.
 
     Before using a value it makes sure the file holds a value at least as high, reserving
-    ``reserve`` values at a time (one write every ``reserve`` frames; written to a temporary
-    file, fsynced and renamed over the old one). After a restart counting resumes above the
-    reserved value, so it never repeats; at most ``reserve`` values are skipped."""
+    ``reserve`` values at a time (one write every ``reserve`` frames). Each write goes to a
+    temporary file in the same folder, is fsynced and renamed over the old one (then the folder
+    is fsynced), so the file always holds a complete value. After a restart counting resumes
+    above the reserved value, so it never repeats; at most ``reserve`` values are skipped.
+
+    The file must hold one decimal integer in 0..2**32 - 1 (a missing file means 0); anything
+    else (empty, not a number, out of range, unreadable) raises :class:`CounterFileError`
+    rather than guessing, since a counter that went back would let old frames be replayed."""
 
     def __init__(self, path: str | os.PathLike[str], reserve: int = 64) -> None:
         self.path = Path(path)
         self.reserve = max(1, int(reserve))
-        try:
-            text = self.path.read_text(encoding="ascii").strip()
-            start = int(text) if text else 0
-        except FileNotFoundError:
-            start = 0
-        except ValueError:
-            raise FrameError(f"{self.path}: counter file does not hold an integer", "range") \
-                from None
+        start = self._load()
         super().__init__(start)
         self._reserved = start
 
+    def _load(self) -> int:
+        try:
+            data = self.path.read_bytes()
+        except FileNotFoundError:
+            return 0
+        except OSError as exc:
+            raise CounterFileError(f"{self.path}: cannot read the counter file: "
+                                   f"{exc.strerror or exc}") from None
+        text = data.strip()
+        if not text:
+            raise CounterFileError(f"{self.path}: the counter file is empty; expected one "
+                                   f"integer 0..{MAX_COUNTER}")
+        if not text.isdigit():  # bytes.isdigit: ASCII digits only, no sign, no spaces inside
+            shown = repr(text[:20])[1:]  # the bytes' repr without its b: '\xff7', 'abc'
+            raise CounterFileError(f"{self.path}: the counter file holds {shown}, not an "
+                                   f"integer 0..{MAX_COUNTER}")
+        value = int(text)
+        if value > MAX_COUNTER:
+            raise CounterFileError(f"{self.path}: counter {value} is beyond the u32 range "
+                                   f"(at most {MAX_COUNTER})")
+        return value
+
     def _advanced(self, value: int) -> None:
         if value > self._reserved:
-            self._reserved = min(value + self.reserve - 1, MAX_COUNTER)
-            self._store(self._reserved)
+            reserved = min(value + self.reserve - 1, MAX_COUNTER)
+            self._store(reserved)
+            self._reserved = reserved  # only once it is on disk
 
     def _store(self, value: int) -> None:
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", encoding="ascii") as fh:
-            fh.write(f"{value}\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, self.path)
+        folder = self.path.parent
+        tmp: str | None = None
+        try:
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{self.path.name}.", suffix=".tmp")
+            with os.fdopen(fd, "w", encoding="ascii") as fh:
+                fh.write(f"{value}\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, self.path)
+            tmp = None
+            if os.name == "posix":  # make the rename itself durable
+                dir_fd = os.open(folder, os.O_RDONLY)
+                try:
+                    os.fsync(dir_fd)
+                finally:
+                    os.close(dir_fd)
+        except OSError as exc:
+            raise CounterFileError(f"{self.path}: cannot write the counter file: "
+                                   f"{exc.strerror or exc}") from None
+        finally:
+            if tmp is not None:
+                try:
+                    os.unlink(tmp)
+                except OSError:
+                    pass

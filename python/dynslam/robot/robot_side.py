@@ -17,21 +17,33 @@ waypoints and the pose in the frame the robot's pose is given in (:meth:`update_
 What feeds the watchdog: an authentic frame with a *fresh* counter. A retry (same counter) is
 acknowledged again but neither executed nor counted as "heard" (else an eavesdropper replaying
 the last heartbeat could keep a robot going whose host is gone).
+
+Sessions (:mod:`dynslam.robot.session`, ``docs/command-link-session.md``): the endpoint starts
+without one and executes nothing until the host has opened one. It answers each
+:class:`~dynslam.robot.frames.JoinRequest` with a :class:`~dynslam.robot.frames.JoinAccept`
+carrying a fresh nonce of its own (an *offer*: the old session, if any, stays in force), and
+switches to an offered session when the first frame tagged with its key arrives; switching drops
+every setpoint and path of the old session (the robot stands until the new host commands it).
+A frame it cannot authenticate under its session or an offer is answered with a
+:class:`~dynslam.robot.frames.SessionReset` naming it (at most one each
+``handshake_reply_interval_s``), which tells a host whose session the robot forgot (it
+restarted) to join again. Nothing is kept on disk: after a restart every frame recorded before
+it fails its tag.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
-from collections.abc import Callable
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, NamedTuple
 
 from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
 from dynslam.robot.frames import (
+    HANDSHAKE_TYPES,
     Ack,
     AckResult,
     Counter,
@@ -39,9 +51,11 @@ from dynslam.robot.frames import (
     Frame,
     FrameError,
     Heartbeat,
+    JoinAccept,
+    JoinRequest,
     Message,
     Mode,
-    ReplayGuard,
+    SessionReset,
     Status,
     StatusRequest,
     Stop,
@@ -51,6 +65,7 @@ from dynslam.robot.frames import (
     encode_frame,
 )
 from dynslam.robot.polling import Poller
+from dynslam.robot.session import Session, new_nonce
 
 __all__ = ["RobotEndpoint", "RobotStats", "Twist"]
 
@@ -72,7 +87,9 @@ def _reasons() -> dict[str, int]:
 
 @dataclass
 class RobotStats:
-    received: int = 0  #: authentic frames with a fresh counter
+    """What the robot's end counted."""
+
+    received: int = 0  #: authentic session frames with a fresh counter
     executed: int = 0  #: commands executed (velocity, waypoints, stop)
     duplicates: int = 0  #: retries acknowledged again, not executed
     heartbeats: int = 0
@@ -82,6 +99,12 @@ class RobotStats:
     replies: int = 0
     replies_refused_by_budget: int = 0
     airtime_s: float = 0.0
+    sessions: int = 0  #: sessions opened (the host's first frame under an offered key)
+    join_requests: int = 0  #: authentic JoinRequests (retries and replays included)
+    resets_sent: int = 0  #: SessionReset replies to frames no session authenticates
+    #: JoinAccepts and SessionResets not sent because one had just been (see
+    #: ``handshake_reply_interval_s``)
+    handshake_replies_limited: int = 0
 
 
 def _wrap(a: float) -> float:
@@ -94,10 +117,13 @@ class RobotEndpoint:
     command executed (:class:`Velocity`, :class:`Waypoints`, :class:`Stop`) and
     ``on_watchdog()`` when the watchdog stops the robot; ``clock`` gives seconds.
 
-    ``rx_state_path``: a file keeping the highest host counter accepted, so that frames recorded
-    before a restart cannot be replayed after it; ``counter``: this end's frame counter (give a
-    :class:`~dynslam.robot.frames.FileCounter` on a real robot). ``budget``: a duty-cycle budget
-    for the replies (none by default: the host accounts its own).
+    ``key`` is the long-term key: it tags only the session handshake; commands and replies are
+    tagged with the session key (see the module). ``max_offers``: sessions offered and not yet
+    taken up that are kept (the oldest is forgotten first: a flood of replayed JoinRequests
+    cannot grow memory); ``handshake_reply_interval_s``: the shortest time between two
+    JoinAccepts, and between two SessionResets (they answer frames anyone can send or replay, so
+    they are rate-limited). ``budget``: a duty-cycle budget for the replies (none by default:
+    the host accounts its own).
 
     Waypoint following (:meth:`velocity_for`): at most ``max_speed`` m/s and ``max_accel``
     m/s², decelerating to stop at the last point; ``max_omega`` rad/s; a point is reached within
@@ -107,30 +133,35 @@ class RobotEndpoint:
     def __init__(self, port: Any, key: bytes, watchdog_s: float = 2.0,
                  on_command: Callable[[Message], None] | None = None,
                  clock: Callable[[], float] = time.monotonic, *,
-                 on_watchdog: Callable[[], None] | None = None, counter: Counter | None = None,
-                 rx_state_path: str | os.PathLike[str] | None = None,
+                 on_watchdog: Callable[[], None] | None = None,
                  budget: DutyCycleBudget | None = None, sf: int = 7, bw_hz: float = 125_000.0,
                  cr: int = 5, preamble: int = 8, max_speed: float = 0.5,
                  max_accel: float = 0.5, max_omega: float = 1.0,
-                 position_tolerance: float = 0.05, heading_tolerance: float = 0.05) -> None:
+                 position_tolerance: float = 0.05, heading_tolerance: float = 0.05,
+                 max_offers: int = 4, handshake_reply_interval_s: float = 0.25) -> None:
         if watchdog_s <= 0:
             raise ValueError(f"watchdog_s must be positive, not {watchdog_s}")
+        if max_offers < 1:
+            raise ValueError(f"max_offers must be at least 1, not {max_offers}")
         self.port = port
         self._key = bytes(key)
         self.watchdog_s = float(watchdog_s)
         self.on_command = on_command
         self.on_watchdog = on_watchdog
         self.clock = clock
-        self.counter = counter or Counter()
         self.budget = budget
         self._radio = (sf, bw_hz, cr, preamble)
         self.max_speed, self.max_accel, self.max_omega = max_speed, max_accel, max_omega
         self.position_tolerance, self.heading_tolerance = position_tolerance, heading_tolerance
-        self._rx_path = Path(rx_state_path) if rx_state_path is not None else None
-        last = 0
-        if self._rx_path is not None and self._rx_path.exists():
-            last = int(self._rx_path.read_text(encoding="ascii").strip() or 0)
-        self.guard = ReplayGuard(last)
+        self.max_offers = int(max_offers)
+        self.handshake_reply_interval_s = float(handshake_reply_interval_s)
+        #: The session in force (None: none yet, nothing is executed).
+        self._session: Session | None = None
+        #: Sessions offered in JoinAccepts, by host nonce, oldest first.
+        self._offers: OrderedDict[bytes, Session] = OrderedDict()
+        #: Counter of the frames tagged with the long-term key (informational: see JoinRequest).
+        self._handshake_counter = Counter()
+        self._last_handshake_reply: dict[int, float] = {}
         self._deframer = Deframer()
         self._lock = threading.RLock()
         self.stats = RobotStats()
@@ -169,6 +200,13 @@ class RobotEndpoint:
                 self.battery_pct = int(battery_pct)
 
     @property
+    def session_id(self) -> bytes | None:
+        """The public name of the session in force (:func:`~dynslam.robot.session.session_id`),
+        ``None`` before the first one."""
+        with self._lock:
+            return None if self._session is None else self._session.id
+
+    @property
     def moving(self) -> bool:
         """Whether the robot has something to do that the watchdog guards."""
         return (self.mode == Mode.VELOCITY and self.setpoint != ZERO) or \
@@ -189,10 +227,14 @@ class RobotEndpoint:
                     self.stats.rejected[item.category] += 1
                     continue
                 try:
-                    frame = decode_frame(item, self._key, expect_from_robot=False)
+                    frame = decode_frame(item, self._keys_for, expect_from_robot=False)
                     msg = self._handle(frame, now)
                 except FrameError as exc:
                     self.stats.rejected[exc.category] += 1
+                    if exc.ref is not None and exc.ref[0] not in HANDSHAKE_TYPES:
+                        # A session frame no session of ours authenticates: the host's, if
+                        # we forgot its session (a restart); it can tell by the reference.
+                        self._handshake_reply(SessionReset(exc.ref[1], exc.ref[2]), now)
                     continue
                 if msg is not None:
                     executed.append(msg)
@@ -211,9 +253,25 @@ class RobotEndpoint:
             if self.on_watchdog is not None:
                 self.on_watchdog()
 
+    def _candidates(self) -> list[Session]:
+        """The sessions a host frame may belong to: the one in force, then the offers."""
+        first = [] if self._session is None else [self._session]
+        return first + list(self._offers.values())
+
+    def _keys_for(self, msg_type: int) -> Sequence[bytes]:
+        if msg_type in HANDSHAKE_TYPES:
+            return (self._key,)
+        return [s.key for s in self._candidates()]
+
     def _handle(self, frame: Frame, now: float) -> Message | None:
-        kind = self.guard.check(frame)  # raises FrameError("replay")
         msg = frame.message
+        if isinstance(msg, JoinRequest):
+            self._on_join_request(msg, now)
+            return None
+        session = self._candidates()[frame.key_index]
+        if session is not self._session:
+            self._begin(session)
+        kind = session.guard.check(frame)  # raises FrameError("replay")
         if kind == "duplicate":
             self.stats.duplicates += 1
             if isinstance(msg, StatusRequest):
@@ -225,8 +283,6 @@ class RobotEndpoint:
             return None
         self.stats.received += 1
         self.last_heard = now
-        if self._rx_path is not None:
-            self._store_rx(frame.counter)
         if isinstance(msg, Heartbeat):
             self.stats.heartbeats += 1
             if self.mode == Mode.WATCHDOG_STOP:
@@ -248,6 +304,46 @@ class RobotEndpoint:
                 self.on_command(msg)
             return msg
         return None
+
+    def _on_join_request(self, msg: JoinRequest, now: float) -> None:
+        self.stats.join_requests += 1
+        if self._session is not None and msg.host_nonce == self._session.host_nonce:
+            return  # the host has this session already (its request came late, or was replayed)
+        offer = self._offers.get(msg.host_nonce)
+        if offer is None:
+            # A fresh nonce of ours for every new host nonce: a replayed JoinRequest opens a
+            # session nobody can use, never an old one.
+            offer = Session.derive(self._key, msg.host_nonce, new_nonce())
+            self._offers[msg.host_nonce] = offer
+            while len(self._offers) > self.max_offers:
+                self._offers.popitem(last=False)
+        # A retry of the request gets the same nonce again, so the host cannot end up with a
+        # key of an offer the robot has replaced.
+        self._handshake_reply(JoinAccept(offer.host_nonce, offer.robot_nonce), now)
+
+    def _begin(self, session: Session) -> None:
+        """Switch to ``session`` (its key just authenticated a frame of the host's)."""
+        self._session = session
+        self._offers.clear()
+        self.stats.sessions += 1
+        # Nothing of the old session's host stands: stop as at power-up.
+        self.setpoint = ZERO
+        self._clear_path()
+        self._out_world = (0.0, 0.0)
+        if self.mode in (Mode.VELOCITY, Mode.WAYPOINTS):
+            self.mode = Mode.IDLE
+        self.last_command = (0, 0)
+        self._last_result = {}
+
+    def _handshake_reply(self, msg: JoinAccept | SessionReset, now: float) -> None:
+        last = self._last_handshake_reply.get(msg.TYPE)
+        if last is not None and now - last < self.handshake_reply_interval_s:
+            self.stats.handshake_replies_limited += 1
+            return
+        self._last_handshake_reply[msg.TYPE] = now
+        if isinstance(msg, SessionReset):
+            self.stats.resets_sent += 1
+        self._send(encode_frame(msg, self._handshake_counter.next(), self._key), now)
 
     def _execute(self, msg: Message, now: float) -> AckResult:
         if isinstance(msg, Velocity):
@@ -283,15 +379,6 @@ class RobotEndpoint:
         self._next_chunk = 0
         self.path_complete = False
 
-    def _store_rx(self, counter: int) -> None:
-        assert self._rx_path is not None
-        tmp = self._rx_path.with_name(self._rx_path.name + ".tmp")
-        with open(tmp, "w", encoding="ascii") as fh:
-            fh.write(f"{counter}\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, self._rx_path)
-
     def _status(self, in_reply_to: int) -> Status:
         v = self.velocity if self.velocity is not None else self._current_body_velocity()
         return Status(in_reply_to, self.pose[0], self.pose[1], self.pose[2], v.vx, v.vy, v.omega,
@@ -308,7 +395,11 @@ class RobotEndpoint:
         return ZERO
 
     def _reply(self, msg: Message, now: float) -> None:
-        data = encode_frame(msg, self.counter.next(), self._key)
+        """Answer in the session in force (only its frames get here)."""
+        assert self._session is not None
+        self._send(encode_frame(msg, self._session.counter.next(), self._session.key), now)
+
+    def _send(self, data: bytes, now: float) -> None:
         air = lora_airtime_s(len(data), *self._radio)
         if self.budget is not None:
             try:
