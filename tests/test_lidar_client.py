@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import math
+import os
 import socket
 import threading
 import time
@@ -306,3 +308,37 @@ def test_emulator_validates_its_configuration() -> None:
         LdOemEmulator(motor_hz=30)
     with pytest.raises(LidarError, match="0.125"):
         LdOemEmulator(step_deg=0.3)
+
+
+@pytest.mark.parametrize("port", [-1, 65536, 99999])
+def test_emulator_rejects_a_port_out_of_range(port: int, capsys) -> None:
+    from dynslam import cli
+
+    want = f"lidar emulator 127.0.0.1:{port}: port {port} is out of 0..65535 (0: any free port)"
+    with pytest.raises(LidarError) as e:
+        LdOemEmulator(port=port)
+    assert str(e.value) == want
+    # The command line: one line naming the port and exit status 2, not an OverflowError.
+    assert cli.main(["lidar-emulator", "--port", str(port), "--duration", "0"]) == 2
+    assert capsys.readouterr().err == f"dynslam: error: {want}\n"
+
+
+def test_emulator_names_the_address_it_cannot_listen_on(capsys) -> None:
+    from dynslam import cli
+
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        want = f"lidar emulator: cannot listen on 127.0.0.1:{port}: {os.strerror(errno.EADDRINUSE)}"
+        with pytest.raises(LidarError) as e:
+            LdOemEmulator(port=port, **FAST).start()
+        assert str(e.value) == want
+        assert isinstance(e.value.__cause__, OSError) and e.value.__cause__.errno == errno.EADDRINUSE
+        assert cli.main(["lidar-emulator", "--port", str(port), "--duration", "0"]) == 2
+        assert capsys.readouterr().err == f"dynslam: error: {want}\n"
+
+
+@pytest.mark.parametrize("port", [0, 65536])
+def test_client_rejects_a_port_out_of_range(port: int) -> None:
+    with pytest.raises(LidarError) as e:
+        LdOemClient("127.0.0.1", port)
+    assert str(e.value) == f"ld-oem 127.0.0.1:{port}: port {port} is out of 1..65535"

@@ -7,10 +7,16 @@ the socket when their queue is empty.
 
 Faults:
 
-* A dropped connection (EOF, reset) or a stalled one (no complete frame within
-  ``stream_timeout`` while streaming; replies within ``reply_timeout``) is closed and reopened
-  with exponential back-off (``backoff_initial`` doubling up to ``backoff_max``); the start-up
-  sequence and the stream request are done again, and streaming resumes.
+* A dropped connection (EOF, reset) or a stalled one is closed and reopened with exponential
+  back-off (``backoff_initial`` doubling up to ``backoff_max``); the start-up sequence and the
+  stream request are done again, and streaming resumes. A stream stalls when, while the
+  iterator waits, no profile that yields a scan arrives for ``stream_timeout`` (replies:
+  ``reply_timeout``): other frames, duplicates and unparseable profiles do not keep it alive,
+  so a device that sends only those is reconnected like a silent one
+  (:attr:`StreamStats.stream_timeouts`).
+* ``max_bad_profiles`` unparseable profiles in a row (no usable profile between them) are a
+  fault too (:attr:`StreamStats.bad_profile_faults`): the connection is dropped and reopened
+  without waiting for the stall time-out, once the profiles already queued are delivered.
 * A frame whose bytes stop for longer than ``byte_timeout`` (35 ms in the reference driver) is
   given up (:attr:`StreamStats.byte_timeouts`, :attr:`StreamStats.frames_truncated`).
 * Every complete frame received before a drop has already been parsed and queued: the
@@ -87,9 +93,10 @@ class StreamStats:
     frames_truncated: int = 0
     #: Gaps longer than byte_timeout inside a frame.
     byte_timeouts: int = 0
-    #: Streams that went silent for stream_timeout (stalls).
+    #: Stalls: stream_timeout without a profile that yields a scan (silence, or only other
+    #: frames, duplicates or unparseable profiles).
     stream_timeouts: int = 0
-    #: Connections lost (drop, reset or stall) while in use.
+    #: Connections lost (drop, reset, stall or a run of bad profiles) while in use.
     connection_losses: int = 0
     #: Successful reconnections (start-up and stream request redone).
     reconnects: int = 0
@@ -99,6 +106,8 @@ class StreamStats:
     profiles: int = 0
     #: Profile frames that did not parse (dropped).
     profiles_bad: int = 0
+    #: Runs of max_bad_profiles unparseable profiles in a row, each treated as a lost connection.
+    bad_profile_faults: int = 0
     #: Profiles with a repeated PROFILECOUNT (dropped).
     profiles_duplicate: int = 0
     #: Profiles the device counted but the client never got (PROFILECOUNT gaps).
@@ -145,12 +154,17 @@ class SectorFunction:
 
 
 class LdOemClient:
-    """Client of one LD-OEM at ``host:port``.
+    """Client of one LD-OEM at ``host:port`` (a port outside 1..65535, or an invalid option,
+    raises :class:`~dynslam.lidar.protocol.LidarError` here).
 
     Timeouts in seconds: ``connect_timeout`` (1 s), ``reply_timeout`` (5 s), ``byte_timeout``
-    between bytes of one frame (0.035 s), ``stream_timeout`` without a complete frame while
-    streaming (default: ``reply_timeout``). ``reconnect=False`` raises
-    :class:`~dynslam.lidar.protocol.LidarConnectionError` instead of reconnecting;
+    between bytes of one frame (0.035 s), ``stream_timeout`` while streaming (default:
+    ``reply_timeout``): the longest wait, since the last profile that yielded a scan (or the
+    stream request), for the next one; time the caller spends away from the iterator is not
+    counted. ``max_bad_profiles`` (10: 0.5 to 2 s of profiles at the device's 5..20 Hz) is the
+    number of unparseable profiles in a row that counts as a fault; fewer are dropped and
+    counted only, so an occasional bad profile costs no reconnection. ``reconnect=False``
+    raises :class:`~dynslam.lidar.protocol.LidarConnectionError` instead of reconnecting;
     ``max_reconnect_attempts`` bounds consecutive failed attempts (None: no bound).
 
     Scans (:meth:`scans`) get ``range_min``/``range_max`` (the reference ROS node's 0.5 m and
@@ -175,21 +189,28 @@ class LdOemClient:
         backoff_max: float = 5.0,
         backoff_factor: float = 2.0,
         max_reconnect_attempts: int | None = None,
+        max_bad_profiles: int = 10,
         range_min: float = 0.5,
         range_max: float = 250.0,
         angle_offset: float = 0.0,
         no_return: float = math.nan,
         recv_size: int = 65536,
     ) -> None:
+        port = int(port)
+        if not 1 <= port <= 65535:
+            raise LidarError(f"ld-oem {host}:{port}: port {port} is out of 1..65535")
         for name, v in (
             ("connect_timeout", connect_timeout),
             ("reply_timeout", reply_timeout),
             ("byte_timeout", byte_timeout),
+            ("stream_timeout", reply_timeout if stream_timeout is None else stream_timeout),
         ):
             if not v > 0:
                 raise LidarError(f"{name} must be > 0, got {v}")
+        if isinstance(max_bad_profiles, bool) or not isinstance(max_bad_profiles, int) or max_bad_profiles < 1:
+            raise LidarError(f"max_bad_profiles must be an integer >= 1, got {max_bad_profiles!r}")
         self.host = host
-        self.port = int(port)
+        self.port = port
         self.connect_timeout = connect_timeout
         self.reply_timeout = reply_timeout
         self.byte_timeout = byte_timeout
@@ -199,6 +220,7 @@ class LdOemClient:
         self.backoff_max = backoff_max
         self.backoff_factor = backoff_factor
         self.max_reconnect_attempts = max_reconnect_attempts
+        self.max_bad_profiles = max_bad_profiles
         self.range_min = range_min
         self.range_max = range_max
         self.angle_offset = angle_offset
@@ -218,7 +240,12 @@ class LdOemClient:
         self._unwrap = TimestampUnwrapper()
         self._stream: tuple[int | None, int] | None = None  # (motor_hz, format) while streaming
         self._closed = False
-        self._last_frame = 0.0
+        # Start of the current stall window: the last profile queued, or the stream request.
+        self._stall_since = 0.0
+        # Unparseable profiles since the last usable one, and the fault they raised (handled
+        # by profiles() once the queue is empty, so nothing received is held back by it).
+        self._bad_run = 0
+        self._fault: LidarConnectionError | None = None
         self._last_profile_mono: float | None = None
         self._gap = False
         self._last_count: int | None = None
@@ -258,11 +285,13 @@ class LdOemClient:
             raise LidarConnectionError(f"ld-oem {self.host}:{self.port}: cannot connect: {e}") from e
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._sock = sock
-        self._last_frame = time.monotonic()
         log.info("connected to LD-OEM at %s:%d", self.host, self.port)
 
     def _drop_socket(self) -> None:
         sock, self._sock = self._sock, None
+        # A run of bad profiles belongs to the connection that carried it.
+        self._bad_run = 0
+        self._fault = None
         self._sync_decoder_stats()
         if self._decoder.buffered:
             self._decoder.discard_partial()
@@ -364,8 +393,6 @@ class LdOemClient:
         self.stats.bytes_received += n
         frames = self._decoder.feed(memoryview(self._rbuf)[:n])
         self._sync_decoder_stats()
-        if frames:
-            self._last_frame = time.monotonic()
         return frames
 
     def _sync_decoder_stats(self) -> None:
@@ -381,7 +408,15 @@ class LdOemClient:
             prof = P.parse_profile(frame.payload)
         except P.LidarProtocolError as e:
             self.stats.profiles_bad += 1
+            self._bad_run += 1
             log.warning("ld-oem: profile frame at stream offset %d dropped: %s", frame.offset, e)
+            # Only a stream can go bad: profiles trailing a cancelled one are just dropped.
+            if self._bad_run >= self.max_bad_profiles and self._fault is None and self._stream is not None:
+                self.stats.bad_profile_faults += 1
+                self._fault = LidarConnectionError(
+                    f"ld-oem {self.host}:{self.port}: {self._bad_run} profiles in a row did not parse "
+                    f"(last: {e})"
+                )
             return
         mono = time.monotonic()
         count = prof.profile_count
@@ -403,6 +438,8 @@ class LdOemClient:
             prof.stamp = self._unwrap.unwrap(raw, elapsed) / 1000.0
         self._gap = False
         self._last_profile_mono = mono
+        self._stall_since = mono
+        self._bad_run = 0
         prof.received = time.time()
         self._queue.append(prof)
         self.stats.profiles += 1
@@ -489,6 +526,8 @@ class LdOemClient:
         self._start_stream(motor_hz, format)
 
     def _start_stream(self, motor_hz: int | None, format: int) -> None:
+        self._bad_run = 0
+        self._fault = None
         if self.sensor_mode == SensorMode.MEASURE:
             self._cancel()
         self._trans(SensorMode.ROTATE, motor_hz or 0)
@@ -500,7 +539,7 @@ class LdOemClient:
                 f"asked {format:04X}"
             )
         self._stream = (motor_hz, format)
-        self._last_frame = time.monotonic()
+        self._stall_since = time.monotonic()
         log.info("ld-oem %s:%d: streaming format %04X", self.host, self.port, format)
 
     def stop(self) -> None:
@@ -586,11 +625,15 @@ class LdOemClient:
         n = 0
         me = threading.get_ident()
         self._reader = me
+        # When the caller last asked for a profile: the stall window never starts before it,
+        # as profiles sent while the caller was busy wait unread in the socket.
+        asked = time.monotonic()
         try:
             while limit is None or n < limit:
                 if self._queue:
                     n += 1
                     yield self._queue.popleft()
+                    asked = time.monotonic()
                     continue
                 if self._closed:
                     self._drop_socket()  # closed from another thread: this one owns the socket
@@ -598,8 +641,12 @@ class LdOemClient:
                     return
                 if self._stream is None:
                     return
+                if self._fault is not None:
+                    self._lost(self._fault)
+                    continue
+                deadline = max(self._stall_since, asked) + self.stream_timeout
                 try:
-                    frames = self._recv(self._last_frame + self.stream_timeout, "a profile")
+                    frames = self._recv(deadline, f"a profile that yields a scan ({self.stream_timeout:g} s)")
                 except LidarConnectionError as e:
                     if self._closed:
                         self._drop_socket()
@@ -633,7 +680,7 @@ class LdOemClient:
             yield scan
 
     def _lost(self, err: LidarConnectionError) -> None:
-        """Handles a lost or stalled stream: reconnects (or re-raises)."""
+        """Handles a lost, stalled or faulty stream: reconnects (or re-raises)."""
         self.stats.connection_losses += 1
         if isinstance(err, LidarTimeoutError):
             self.stats.stream_timeouts += 1

@@ -109,6 +109,10 @@ class _Superseded(Exception):
 class LdOemEmulator:
     """A fake LD-OEM on ``host:port`` (port 0: an ephemeral port, see :attr:`port`).
 
+    A port outside 0..65535 raises :class:`~dynslam.lidar.protocol.LidarError` here, and
+    :meth:`start` raises it when it cannot listen (address in use, unknown host), naming
+    ``host:port`` in both cases.
+
     ``sectors`` are the measuring areas as ``(start_deg, stop_deg)`` pairs, stop included
     (default one area over the whole turn: 0 to 360 - step). ``motor_hz`` and ``step_deg`` are
     the values "in flash". ``enforce_limits=False`` skips the pulse-rate caps (for benches).
@@ -131,6 +135,8 @@ class LdOemEmulator:
         simulator: Any = None,
         scan_source: Callable[[], Any] | None = None,
     ) -> None:
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise P.LidarError(f"lidar emulator {host}:{port}: port {port} is out of 0..65535 (0: any free port)")
         if not 5 <= motor_hz <= 20 or int(motor_hz) != motor_hz:
             raise P.LidarError(f"motor speed {motor_hz} Hz is out of 5..20 (whole Hz)")
         ticks = step_deg * 16
@@ -198,10 +204,18 @@ class LdOemEmulator:
         return self._server.getsockname()[1]
 
     def start(self) -> LdOemEmulator:
+        """Listens on ``host:port`` and starts serving; raises LidarError if it cannot listen."""
         srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        srv.bind((self.host, self._req_port))
-        srv.listen(4)
+        try:
+            srv.bind((self.host, self._req_port))
+            srv.listen(4)
+        except OSError as e:
+            srv.close()
+            # The OSError alone says "Address already in use" without saying which address.
+            raise P.LidarError(
+                f"lidar emulator: cannot listen on {self.host}:{self._req_port}: {e.strerror or e}"
+            ) from e
         srv.settimeout(0.1)
         self._server = srv
         self._running.set()
