@@ -524,3 +524,13 @@ def test_unreachable_lidar_ends_the_run_with_an_error(key_file: Path) -> None:
     s = run_live(cfg)
     assert s.reason == "error" and "lidar" in (s.error or "") and not s.stop_acked
     lorasim.reset("t-nolidar")
+
+
+def test_a_lidar_port_out_of_range_is_refused_before_anything_starts() -> None:
+    from dynslam.errors import DynslamError
+    from dynslam.live import _host_port
+
+    assert _host_port("10.0.0.2:2111") == ("10.0.0.2", 2111)
+    for bad in ("h:0", "h:99999", "h:-1"):
+        with pytest.raises(DynslamError, match="out of 1..65535"):
+            _host_port(bad)

@@ -1031,9 +1031,13 @@ def _host_port(text: str) -> tuple[str, int]:
     if not sep or not host:
         raise DynslamError(f"--lidar: expected HOST:PORT, got {text!r}")
     try:
-        return host, int(port)
+        number = int(port)
     except ValueError:
         raise DynslamError(f"--lidar: the port must be a number, got {port!r}") from None
+    # Checked before the radio link starts, so a typo never leaves it running.
+    if not 1 <= number <= 65535:
+        raise DynslamError(f"--lidar: port {number} is out of 1..65535")
+    return host, number
 
 
 def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
