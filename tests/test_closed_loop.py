@@ -207,3 +207,22 @@ def test_closed_loop_people_model_is_recorded_and_checked() -> None:
     assert 0 <= m.collisions_at_rest <= m.collisions
     with pytest.raises(DynslamError, match="people"):
         run(ClosedLoopConfig(people="polite"))  # type: ignore[arg-type]
+
+
+def test_perception_acts_on_the_scan_it_sees_even_with_a_lagged_detector_config() -> None:
+    from dynslam.detection import DetectorConfig
+    from dynslam.pipeline import Perception
+    from dynslam.sim import iter_scans
+
+    simulator = load_simulator("stationary-walker", 0)
+    nav = Navigator(NavigationConfig(), mode="goal", goal=(3.0, 0.0))
+    perception = Perception(nav, np.zeros(3), slam=None, detector=DetectorConfig(lag=3.0), resolution=0.05)
+    seen = 0
+    for scan, _truth in iter_scans(simulator):
+        perceived = perception.step(scan, pose=scan.pose)
+        # A robot cannot wait 3 s to learn what stands in its way: objects are of this scan.
+        assert all(o.scan_index == scan.index for o in perceived.objects)
+        seen += len(perceived.objects)
+        if perceived.objects:
+            assert perceived.dynamic.any()
+    assert seen >= 10

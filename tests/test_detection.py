@@ -156,9 +156,13 @@ def test_detector_rejects_a_bad_config_object() -> None:
 def _run_sim(name: str, seed: int, config: DetectorConfig | None = None):
     simulator = sim.load_simulator(name, seed)
     detector = Detector(config)
-    results = []
+    runs, objects = [], []
     for scan, truth in sim.iter_scans(simulator):
-        results.append((scan, truth, detector.update(scan)))
+        runs.append((scan, truth))
+        objects.extend(detector.update(scan))
+    objects.extend(detector.finish())
+    # With the detector's lag objects come after their scan: pair them by the scan they are of.
+    results = [(scan, truth, [o for o in objects if o.scan_index == scan.index]) for scan, truth in runs]
     return detector, results
 
 

@@ -148,9 +148,12 @@ def test_removal_cuts_ghosts_by_85_percent(ghost_counts: dict) -> None:
 def test_excluded_beams_are_mover_beams() -> None:
     _spec, pairs = _busy_hall(0)
     detector = Detector()
+    objects = [o for scan, _truth in pairs for o in detector.update(scan, scan.pose)]
+    objects += detector.finish()
     excluded = on_movers = 0
     for scan, truth in pairs:
-        mask = dynamic_mask(scan, scan.pose, detector.update(scan, scan.pose))
+        # With the detector's lag objects come after their scan: they are paired by its index.
+        mask = dynamic_mask(scan, scan.pose, [o for o in objects if o.scan_index == scan.index])
         assert not np.any(mask & ~scan.valid)
         excluded += int(mask.sum())
         on_movers += int((mask & (truth.labels >= 0)).sum())

@@ -38,8 +38,8 @@ def test_moving_robot_bag_few_objects_on_structure_and_people_found(tmp_path):
     row = _bench().run_detection(MOVING.name, "log", [], tmp_path, [])
     assert row.scans == 873
     # Before the noise-aware free-space test: 201 per 100 scans on static structure, recall 0.73;
-    # at 52a7bfa 18.6 and 0.77.
-    assert 100 * row.static / row.scans <= 25, row
+    # at 52a7bfa 18.6 and 0.77; with the 3 s lag 1.7 and 0.76.
+    assert 100 * row.static / row.scans <= 3, row
     assert row.recall is not None and row.recall >= 0.7, row
 
 
@@ -49,16 +49,18 @@ STATIONARY = DATA / "people-stationary-robot.bag"
 @pytest.mark.skipif(not STATIONARY.exists(), reason="real logs not beside the repo")
 def test_stationary_robot_bag_against_its_background_truth(tmp_path):
     row = _bench().run_detection(STATIONARY.name, "fixed", [], tmp_path, [])
-    # 0.71 before a walker's own earlier steps stopped vetoing open-space evidence; 0.90 at 52a7bfa.
+    # 0.71 before a walker's own earlier steps stopped vetoing open-space evidence; 0.90 at 52a7bfa,
+    # 0.89 with the 3 s lag (static 1.7 -> 0.8).
     assert row.f1 is not None and row.f1 >= 0.85, row
-    assert 100 * row.static / row.scans <= 3, row
+    assert 100 * row.static / row.scans <= 2, row
 
 
 @needs_data
 def test_fr079_with_its_poses_reports_little_structure(tmp_path):
     row = _bench().run_detection(FR079.name, "log", [], tmp_path, [])
     # Before: 47.6 per 100 scans; nobody walks in FR079 often, so most objects there are false.
-    assert 100 * row.static / row.scans <= 6, row
+    # 3.9 at 52a7bfa, 1.9 with the 3 s lag.
+    assert 100 * row.static / row.scans <= 3, row
 
 
 @needs_data

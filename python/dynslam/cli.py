@@ -84,7 +84,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
 
     def collect(scan, objects) -> None:
         records.extend(o.to_record() for o in objects)
-        used.append((float(scan.stamp), np.asarray(scan.pose, dtype=np.float64)))
+        if scan is not None:  # None: the objects still waiting after the last scan
+            used.append((float(scan.stamp), np.asarray(scan.pose, dtype=np.float64)))
 
     progress = tqdm(scans(), desc=f"detect {dataset.name}", unit="scan", disable=args.quiet or None)
     run = detect_log(progress, config, on_objects=collect)

@@ -128,6 +128,13 @@ class DetectorConfig:
     #: Default mode: an object is reported once its track is confirmed and has travelled this far
     #: (m), then for the track's life; wall fragments flicker in place, people walk away. 0: all.
     min_travel: float = 0.0
+    #: Default mode: seconds of later scans that decide each object before it is reported
+    #: (recorded logs): an object whose place those scans keep hitting for half the lag or more
+    #: stays (a surface come into view, a person standing); a walker at 0.2 m/s or more has left
+    #: it by then. Objects then come ``lag`` s late with their own scan's index;
+    #: :meth:`Detector.finish` gives the last ones. 0 decides at once, as a robot acting on what
+    #: it sees must (the closed loop and ``live`` use 0).
+    lag: float = 3.0
     #: Tracking of the detected objects.
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
 
@@ -220,6 +227,17 @@ class DynamicObject:
         }
 
 
+def _objects(raw: list[dict[str, Any]]) -> list[DynamicObject]:
+    return [
+        DynamicObject(
+            points=o["points"], bbox=tuple(o["bbox"]), center=tuple(o["center"]),
+            stamp=o["stamp"], scan_index=o["scan"], track=o["track"],
+            confirmed=o["confirmed"], velocity=None if o["velocity"] is None else tuple(o["velocity"]),
+        )
+        for o in raw
+    ]
+
+
 class Detector:
     """Streaming detector and tracker: ``update(scan, pose)`` for each scan in time order."""
 
@@ -231,7 +249,8 @@ class Detector:
         self.cycles = 0
 
     def update(self, scan: Scan, pose: np.ndarray | None = None) -> list[DynamicObject]:
-        """The dynamic objects of ``scan`` seen from laser ``pose`` (default: the scan's own)."""
+        """The dynamic objects of ``scan`` seen from laser ``pose`` (default: the scan's own); with
+        ``config.lag``, those of the scans ``lag`` seconds back (``scan_index`` says which)."""
         use = scan.pose if pose is None else np.asarray(pose, dtype=np.float64)
         if use is None:
             raise DynslamError(f"{scan.origin or 'scan'}: no pose for detection (pass one)")
@@ -242,14 +261,11 @@ class Detector:
         )
         self.busy_seconds += time.perf_counter() - t0
         self.cycles += 1
-        return [
-            DynamicObject(
-                points=o["points"], bbox=tuple(o["bbox"]), center=tuple(o["center"]),
-                stamp=o["stamp"], scan_index=o["scan"], track=o["track"],
-                confirmed=o["confirmed"], velocity=None if o["velocity"] is None else tuple(o["velocity"]),
-            )
-            for o in raw
-        ]
+        return _objects(raw)
+
+    def finish(self) -> list[DynamicObject]:
+        """The objects still waiting for later scans (``config.lag``); call after the last scan."""
+        return _objects(self._core.finish())
 
     def moving_beams(self) -> np.ndarray:
         """Beams of the last scan whose returns lie where earlier scans saw free space.
@@ -294,10 +310,14 @@ class DetectionRun:
 def detect_log(
     scans: Iterable[Scan],
     config: DetectorConfig | None = None,
-    on_objects: Callable[[Scan, list[DynamicObject]], None] | None = None,
+    on_objects: Callable[[Scan | None, list[DynamicObject]], None] | None = None,
     fixed_pose: np.ndarray | None = None,
 ) -> DetectionRun:
     """Detects over ``scans``, calling ``on_objects(scan, objects)`` for each; returns totals.
+
+    ``objects`` are those reported while ``scan`` was processed: with ``config.lag``, of earlier
+    scans (each object's ``scan_index`` says which), and after the last scan ``on_objects(None,
+    rest)`` reports the objects still waiting.
 
     ``fixed_pose`` is used for scans without a pose (a stationary sensor whose log has none).
     """
@@ -312,6 +332,11 @@ def detect_log(
         tracks.update(o.track for o in objects if o.track is not None and o.confirmed)
         if on_objects is not None:
             on_objects(scan, objects)
+    rest = detector.finish()
+    run.objects += len(rest)
+    tracks.update(o.track for o in rest if o.track is not None and o.confirmed)
+    if on_objects is not None and rest:
+        on_objects(None, rest)
     run.cycles = detector.cycles
     run.busy_seconds = detector.busy_seconds
     run.tracks = len(tracks)

@@ -99,19 +99,26 @@ def _dynamic_masks(
 ) -> list[np.ndarray]:
     """Per scan, the beams of detected objects and of returns with evidence of motion."""
     detector = Detector(config)
-    masks: list[np.ndarray] = [np.zeros(0, dtype=bool)] * len(scans)
+    masks = [np.zeros(len(scan), dtype=bool) for scan in scans]
+    # With the detector's lag, objects come after their scan: they are placed by scan index.
+    where = {scan.index: k for k, scan in enumerate(scans)}
+
+    def mark(objects: list[DynamicObject]) -> None:
+        if stats is not None:
+            stats.objects += len(objects)
+        for index in {o.scan_index for o in objects}:
+            k = where[index]
+            masks[k] |= dynamic_mask(scans[k], poses[k], [o for o in objects if o.scan_index == index])
+
     order = range(len(scans) - 1, -1, -1) if reverse else range(len(scans))
     last = scans[-1].stamp if scans else 0.0
     for k in order:
         scan, pose = scans[k], poses[k]
         # Backwards, time runs from the last scan: the detector needs stamps that never fall.
         timed = dataclasses.replace(scan, stamp=last - scan.stamp) if reverse else scan
-        objects = detector.update(timed, pose)
-        if stats is not None:
-            stats.objects += len(objects)
-        mask = dynamic_mask(scan, pose, objects)
-        mask[detector.moving_beams()] = True
-        masks[k] = mask
+        mark(detector.update(timed, pose))
+        masks[k][detector.moving_beams()] = True
+    mark(detector.finish())
     return masks
 
 

@@ -5,7 +5,7 @@ returns -> the navigator's map, rebuilt every ``map_period`` seconds.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -57,7 +57,8 @@ class Perception:
         self.navigator = navigator
         self.start = np.asarray(start, dtype=np.float64)
         self.slam = slam
-        self.detector = Detector(detector)
+        # The robot acts on what it sees now: no lag waiting for later scans to decide objects.
+        self.detector = Detector(replace(detector, lag=0.0))
         self.grid = _core.OccupancyGrid(resolution, max_free_range=cfg.sensor_range + 1.0)
         self._last_map = -np.inf
 

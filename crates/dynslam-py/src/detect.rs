@@ -1,6 +1,6 @@
 //! Bindings of the detector and tracker.
 
-use dynslam_core::detect::detector::{Detector, DetectorConfig, ScanInput};
+use dynslam_core::detect::detector::{Detector, DetectorConfig, DynamicObject, ScanInput};
 use dynslam_core::RangeLimits;
 use numpy::PyReadonlyArray1;
 use pyo3::prelude::*;
@@ -48,21 +48,14 @@ impl PyDetector {
         let scan = ScanInput { index, stamp, ranges, angles, limits: RangeLimits { min: range_min, max: range_max } };
         let inner = &mut self.inner;
         let objects = py.detach(|| inner.update(&scan, pose)).map_err(to_py_err)?;
-        objects
-            .iter()
-            .map(|o| {
-                let d = PyDict::new(py);
-                d.set_item("scan", o.scan_index)?;
-                d.set_item("stamp", o.stamp)?;
-                d.set_item("points", convert::points_array(py, &o.points))?;
-                d.set_item("bbox", [o.bbox.min.x, o.bbox.min.y, o.bbox.max.x, o.bbox.max.y])?;
-                d.set_item("center", [o.center.x, o.center.y])?;
-                d.set_item("track", o.track)?;
-                d.set_item("confirmed", o.confirmed)?;
-                d.set_item("velocity", o.velocity.map(|v| [v.x, v.y]))?;
-                Ok(d)
-            })
-            .collect()
+        objects_list(py, &objects)
+    }
+
+    /// The objects still waiting for later scans (the config's `lag`); call after the last scan.
+    fn finish<'py>(&mut self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        let inner = &mut self.inner;
+        let objects = py.detach(|| inner.finish()).map_err(to_py_err)?;
+        objects_list(py, &objects)
     }
 
     /// Beams of the last scan with evidence of motion (returns where earlier scans saw free
@@ -113,4 +106,23 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyDetector>()?;
     m.add_function(wrap_pyfunction!(default_detector_config, m)?)?;
     Ok(())
+}
+
+/// Objects as the dicts the Python layer reads.
+fn objects_list<'py>(py: Python<'py>, objects: &[DynamicObject]) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    objects
+        .iter()
+        .map(|o| {
+            let d = PyDict::new(py);
+            d.set_item("scan", o.scan_index)?;
+            d.set_item("stamp", o.stamp)?;
+            d.set_item("points", convert::points_array(py, &o.points))?;
+            d.set_item("bbox", [o.bbox.min.x, o.bbox.min.y, o.bbox.max.x, o.bbox.max.y])?;
+            d.set_item("center", [o.center.x, o.center.y])?;
+            d.set_item("track", o.track)?;
+            d.set_item("confirmed", o.confirmed)?;
+            d.set_item("velocity", o.velocity.map(|v| [v.x, v.y]))?;
+            Ok(d)
+        })
+        .collect()
 }

@@ -141,7 +141,10 @@ class Detector:
         range_max: float,
         pose: list[float],
     ) -> list[dict[str, Any]]:
-        """Objects of one scan: scan, stamp, points (k, 2), bbox, center, track, confirmed, velocity."""
+        """Objects: scan, stamp, points (k, 2), bbox, center, track, confirmed, velocity; with a
+        ``lag`` in the config, those of the scans ``lag`` seconds back."""
+    def finish(self) -> list[dict[str, Any]]:
+        """The objects still waiting for later scans (``lag``); call after the last scan."""
     def moving_beams(self) -> npt.NDArray[np.int64]:
         """Beams of the last scan with evidence of motion, before clustering (for maps)."""
     def tracks(self) -> list[dict[str, Any]]:

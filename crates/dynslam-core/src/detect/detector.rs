@@ -126,6 +126,18 @@ pub struct DetectorConfig {
     /// on the moving-robot bag people are seen in under half the scans, their tracks break up,
     /// and 0.3 m cut recall from 0.44 to 0.05 (static objects from 15 to 5 per 100 scans).
     pub min_travel: f64,
+    /// Default mode: seconds of later scans that decide each object before it is reported
+    /// (fixed-lag smoothing, for recorded logs). An object whose place the scans within `lag`
+    /// after it keep hitting for half the lag or more is something that stays (a surface come
+    /// into view, a door shut, a person standing): a walker at 0.2 m/s or more has left its
+    /// place within half the lag (0.3 m of body), and the people who stand and chat in the
+    /// moving-robot bag move at 0.06-0.1 m/s. Objects are then reported `lag` seconds late, with
+    /// the index and stamp of their own scan; [`Detector::finish`] reports the last ones. 0
+    /// decides at once, as a robot acting on what it sees must (the closed loop and `live` set
+    /// 0). Default 3: on the real logs it cut objects on static structure from 18.6 to 1.7 per
+    /// 100 scans (moving-robot bag) and from 3.9 to 1.9 (FR079), recall on moving people 0.77 to
+    /// 0.76.
+    pub lag: f64,
     /// Tracking of the detected objects.
     pub tracking: TrackerConfig,
 }
@@ -160,6 +172,7 @@ impl Default for DetectorConfig {
             pose_noise_theta: 0.01,
             noise_sigmas: 3.0,
             min_travel: 0.0,
+            lag: 3.0,
             tracking: TrackerConfig::default(),
         }
     }
@@ -215,6 +228,10 @@ impl DetectorConfig {
             return Err(CoreError::OutOfRange { field: "min_travel".into(), value: self.min_travel, expected: "in [0, 100]".into() });
         }
         positive("self_clearance", self.self_clearance, 600.0)?;
+        finite("lag", self.lag)?;
+        if !(0.0..=60.0).contains(&self.lag) {
+            return Err(CoreError::OutOfRange { field: "lag".into(), value: self.lag, expected: "in [0, 60] s".into() });
+        }
         finite("static_share", self.static_share)?;
         if !(0.0..=1.0).contains(&self.static_share) {
             return Err(CoreError::OutOfRange { field: "static_share".into(), value: self.static_share, expected: "in [0, 1]".into() });
@@ -300,6 +317,17 @@ struct Frame {
     image: RangeImage,
 }
 
+/// A candidate object: its box and points.
+type Candidate = (Aabb, Vec<Point2<f64>>);
+
+/// The candidate objects of a scan waiting for the scans after it (see [`DetectorConfig::lag`]).
+#[derive(Debug, Clone)]
+struct Pending {
+    index: usize,
+    stamp: f64,
+    found: Vec<Candidate>,
+}
+
 /// The streaming detector: call [`Detector::update`] with each scan in order.
 #[derive(Debug, Clone)]
 pub struct Detector {
@@ -309,6 +337,7 @@ pub struct Detector {
     last_stamp: Option<f64>,
     directions: BeamDirections,
     moving_beams: Vec<usize>,
+    pending: VecDeque<Pending>,
 }
 
 impl Detector {
@@ -316,7 +345,7 @@ impl Detector {
     pub fn new(config: DetectorConfig) -> Result<Self> {
         config.validate()?;
         let tracker = Tracker::new(config.tracking.clone())?;
-        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new() })
+        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new(), pending: VecDeque::new() })
     }
 
     /// The configuration.
@@ -340,8 +369,12 @@ impl Detector {
 
     /// Detects the dynamic objects of `scan` taken from laser `pose`. Scans must come in time
     /// order. A scan without a valid return yields no object and is not kept for comparison.
+    /// With [`DetectorConfig::lag`] the objects returned are those of the scans `lag` seconds
+    /// back (each carries its own scan's index and stamp).
     pub fn update(&mut self, scan: &ScanInput<'_>, pose: Pose2) -> Result<Vec<DynamicObject>> {
         let stamp = finite("stamp", scan.stamp)?;
+        // What the tracker would refuse is refused now: with a lag it sees the scan only later.
+        crate::detect::tracking::range("stamp", stamp, -crate::detect::tracking::MAX_STAMP, crate::detect::tracking::MAX_STAMP)?;
         if let Some(last) = self.last_stamp {
             if stamp < last {
                 return Err(CoreError::TimeWentBack { previous: last, stamp, index: scan.index });
@@ -352,10 +385,9 @@ impl Detector {
         let sp = self.directions.to_global(scan.ranges, pose, scan.limits)?;
         if sp.points.is_empty() {
             // Still advance the tracker so that tracks age.
-            self.tracker.update(stamp, &[])?;
             self.last_stamp = Some(stamp);
             self.moving_beams.clear();
-            return Ok(Vec::new());
+            return self.decided(Pending { index: scan.index, stamp, found: Vec::new() });
         }
         let segments = self.segments(&sp.points);
         let image = RangeImage::new(pose, scan.ranges.to_vec(), start, step, scan.limits, self.config.no_return_is_free);
@@ -364,23 +396,90 @@ impl Detector {
             Mode::Literal => (self.literal(&frame, &segments), Vec::new()),
             Mode::Default => self.improved(&frame),
         };
-        let centers: Vec<Point2<f64>> = found.iter().map(|(b, _)| b.center()).collect();
-        // The tracker is the last step that can refuse the scan; nothing changed before it.
-        let ids = self.tracker.update(stamp, &centers)?;
+        // Kept before the queue is released: the newest scan is among those that decide.
+        self.remember(frame);
         self.last_stamp = Some(stamp);
         self.moving_beams = moving_beams;
+        self.decided(Pending { index: scan.index, stamp, found })
+    }
+
+    /// The objects still waiting for later scans (see [`DetectorConfig::lag`]), decided with
+    /// the scans there are; call it after the last scan. Empty when `lag` is 0.
+    pub fn finish(&mut self) -> Result<Vec<DynamicObject>> {
+        self.release(f64::INFINITY)
+    }
+
+    /// Queues a scan's candidates and reports those whose lag has run out (all at once when
+    /// `lag` is 0, or in literal mode).
+    fn decided(&mut self, pending: Pending) -> Result<Vec<DynamicObject>> {
+        let now = pending.stamp;
+        if self.config.mode == Mode::Literal || self.config.lag <= 0.0 {
+            return self.report(pending);
+        }
+        self.pending.push_back(pending);
+        self.release(now - self.config.lag)
+    }
+
+    /// Reports the queued scans up to `until` (s), without the objects whose place stayed.
+    fn release(&mut self, until: f64) -> Result<Vec<DynamicObject>> {
+        let mut out = Vec::new();
+        while self.pending.front().is_some_and(|p| p.stamp <= until) {
+            let Some(mut p) = self.pending.pop_front() else { break };
+            let found = std::mem::take(&mut p.found);
+            p.found = found.into_iter().filter(|(_, pts)| !self.stayed(pts, p.stamp)).collect();
+            out.extend(self.report(p)?);
+        }
+        Ok(out)
+    }
+
+    /// Whether the scans within `lag` after `stamp` kept hitting the place of `points` (half or
+    /// more of those they saw occupied) for at least half the lag. A walker holds a place while
+    /// its body covers it (0.3 m at 0.2 m/s: 1.5 s, half the default lag); a surface holds it
+    /// for good. Near the end of a log, with less than that left, the object is reported.
+    fn stayed(&self, points: &[Point2<f64>], stamp: f64) -> bool {
+        let (mut held, mut previous) = (0.0f64, stamp);
+        for f in self.history.iter().filter(|f| f.stamp > stamp && f.stamp <= stamp + self.config.lag) {
+            // Each scan stands for the time since the one before it.
+            let period = f.stamp - std::mem::replace(&mut previous, f.stamp);
+            let origin = f.image.pose().position();
+            let (mut seen, mut occupied) = (0usize, 0usize);
+            for p in points {
+                let rho = (p - origin).norm();
+                // The margins of the flicker test: a wall just behind a walker is not the walker.
+                let margins = self.margins(rho, 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
+                match f.image.evidence_around(p, margins) {
+                    Evidence::Occupied => {
+                        seen += 1;
+                        occupied += 1;
+                    }
+                    Evidence::Free | Evidence::Open => seen += 1,
+                    _ => {}
+                }
+            }
+            if seen > 0 && 2 * occupied >= seen {
+                held += period;
+            }
+        }
+        2.0 * held >= self.config.lag
+    }
+
+    /// Tracks a decided scan's objects and reports them.
+    fn report(&mut self, p: Pending) -> Result<Vec<DynamicObject>> {
+        let centers: Vec<Point2<f64>> = p.found.iter().map(|(b, _)| b.center()).collect();
+        // The tracker is the last step that can refuse the scan; nothing changed before it.
+        let ids = self.tracker.update(p.stamp, &centers)?;
         let travelled = |t: &crate::detect::tracking::Track| {
             self.config.mode == Mode::Literal || self.config.min_travel <= 0.0 || (t.confirmed() && t.travel() >= self.config.min_travel)
         };
-        let objects = found
+        Ok(p.found
             .into_iter()
             .zip(ids)
             .filter(|(_, id)| self.tracker.tracks().iter().find(|t| t.id() == *id).is_some_and(travelled))
             .map(|((bbox, points), id)| {
                 let track = self.tracker.tracks().iter().find(|t| t.id() == id);
                 DynamicObject {
-                    scan_index: scan.index,
-                    stamp,
+                    scan_index: p.index,
+                    stamp: p.stamp,
                     center: bbox.center(),
                     bbox,
                     points,
@@ -389,9 +488,7 @@ impl Detector {
                     velocity: track.filter(|t| t.velocity_known()).map(|t| t.velocity()),
                 }
             })
-            .collect();
-        self.remember(frame);
-        Ok(objects)
+            .collect())
     }
 
     /// Segments of a scan with their descriptors.
@@ -415,7 +512,8 @@ impl Detector {
             Mode::Literal => 2,
             Mode::Default => usize::MAX,
         };
-        let oldest = frame.stamp - self.config.max_comparison_age.max(self.config.flicker_window);
+        // The lag's scans decide the oldest pending objects, so they are kept as long.
+        let oldest = frame.stamp - self.config.max_comparison_age.max(self.config.flicker_window).max(self.config.lag);
         self.history.push_back(frame);
         while self.history.len() > keep || self.history.front().is_some_and(|f| f.stamp < oldest && self.history.len() > 1) {
             self.history.pop_front();
@@ -500,7 +598,7 @@ impl Detector {
     }
 
     /// The paper's Algorithm 1 with C, A = the two scans before B.
-    fn literal(&self, b: &Frame, b_segments: &[(Vec<usize>, Descriptor)]) -> Vec<(Aabb, Vec<Point2<f64>>)> {
+    fn literal(&self, b: &Frame, b_segments: &[(Vec<usize>, Descriptor)]) -> Vec<Candidate> {
         let n = self.history.len();
         if n < 2 {
             return Vec::new();
@@ -543,7 +641,7 @@ impl Detector {
     }
 
     /// The improved method (see the module docs).
-    fn improved(&self, b: &Frame) -> (Vec<(Aabb, Vec<Point2<f64>>)>, Vec<usize>) {
+    fn improved(&self, b: &Frame) -> (Vec<Candidate>, Vec<usize>) {
         let comparisons = self.comparisons(b.stamp);
         if comparisons.is_empty() {
             return (Vec::new(), Vec::new());
@@ -721,13 +819,18 @@ mod tests {
         let angles = sim.angles().to_vec();
         let limits = RangeLimits { min: sim.lidar().range_min, max: sim.lidar().range_max };
         let mut detector = Detector::new(DetectorConfig { mode, ..DetectorConfig::default() }).expect("config");
-        let mut out = Vec::new();
+        let (mut scans, mut objects) = (Vec::new(), Vec::new());
         while let Some(scan) = sim.next_scan() {
             let input = ScanInput { index: scan.index, stamp: scan.stamp, ranges: &scan.ranges, angles: &angles, limits };
-            let objects = detector.update(&input, scan.pose).expect("valid scan");
-            out.push((objects, scan));
+            objects.extend(detector.update(&input, scan.pose).expect("valid scan"));
+            scans.push(scan);
         }
-        out
+        objects.extend(detector.finish().expect("finish"));
+        // With a lag, objects come after their scan: pair them by the scan they were seen in.
+        scans
+            .into_iter()
+            .map(|scan| (objects.iter().filter(|o| o.scan_index == scan.index).cloned().collect(), scan))
+            .collect()
     }
 
     /// Share of the sightings of moving, well-seen movers (from scan 2) that have an object
@@ -866,6 +969,56 @@ mod tests {
         assert!(range.to_string().contains("cfg.json") && range.to_string().contains("free_margin"));
     }
 
+    /// A half-turn scan every 0.1 s for 8 s from the origin: a wall 4 m round; from 1.5 s a
+    /// surface 2 m off at bearings -50..-30 deg that stays (a door shut, a pallet set down); a
+    /// walker 2 m off crossing bearings 5..90 deg at 0.35 m/s. Returns the objects, pooled.
+    fn appearing_surface_and_walker(lag: f64) -> Vec<DynamicObject> {
+        let angles: Vec<f64> = (0..=180).map(|i| (i as f64 - 90.0).to_radians()).collect();
+        let mut d = Detector::new(DetectorConfig { lag, ..DetectorConfig::default() }).expect("config");
+        let mut objects = Vec::new();
+        for k in 0..80usize {
+            let stamp = 0.1 * k as f64;
+            let walker = 95 + k as i64;
+            let ranges: Vec<f64> = (0..=180i64)
+                .map(|i| {
+                    if (i - walker).abs() <= 5 {
+                        2.0 + 0.002 * ((i - walker) * (i - walker)) as f64
+                    } else if (40..=60).contains(&i) && stamp >= 1.5 {
+                        1.5 / angles[i as usize].cos()
+                    } else {
+                        4.0
+                    }
+                })
+                .collect();
+            let input = ScanInput { index: k, stamp, ranges: &ranges, angles: &angles, limits: LIMITS };
+            let found = d.update(&input, Pose2::default()).expect("valid");
+            assert!(found.iter().all(|o| o.stamp <= stamp - lag + 1e-9), "objects come {lag} s after their scan");
+            objects.extend(found);
+        }
+        let rest = d.finish().expect("finish");
+        assert!(rest.iter().all(|o| o.stamp > 7.9 - lag - 1e-9), "finish gives only the undecided scans");
+        objects.extend(rest);
+        objects
+    }
+
+    #[test]
+    fn a_lag_drops_a_surface_that_stays_and_keeps_the_walker() {
+        let on_surface = |o: &&DynamicObject| o.center.y < -0.5;
+        let near_walker = |o: &&DynamicObject| o.center.y > 0.0;
+        let at_once = appearing_surface_and_walker(0.0);
+        let lagged = appearing_surface_and_walker(3.0);
+        assert!(at_once.iter().any(|o| on_surface(&o)), "without a lag the new surface is an object: {at_once:?}");
+        assert_eq!(lagged.iter().filter(on_surface).count(), 0, "{lagged:?}");
+        let walker = |objects: &[DynamicObject]| objects.iter().filter(near_walker).map(|o| o.scan_index).collect::<std::collections::BTreeSet<_>>();
+        let (seen_at_once, seen_lagged) = (walker(&at_once), walker(&lagged));
+        assert!(seen_at_once.len() >= 60, "{seen_at_once:?}");
+        assert_eq!(seen_lagged, seen_at_once, "the walker is kept in every scan, to the last ones");
+        // The lag only filters: every lagged object is one of the undelayed run's, same scan, same box.
+        for o in &lagged {
+            assert!(at_once.iter().any(|a| a.scan_index == o.scan_index && (a.center - o.center).norm() < 1e-12), "{o:?}");
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
         /// Random scans, with invalid returns and duplicate points, never panic and never give
@@ -886,7 +1039,10 @@ mod tests {
             let angles: Vec<f64> = (0..90).map(|i| (i as f64 * 4.0 - 180.0).to_radians()).collect();
             for (k, ranges) in scans.iter().enumerate() {
                 let input = ScanInput { index: k, stamp: 0.1 * k as f64, ranges, angles: &angles, limits: LIMITS };
-                let objects = d.update(&input, Pose2::new(0.01 * k as f64, 0.0, 0.0)).expect("valid input");
+                let mut objects = d.update(&input, Pose2::new(0.01 * k as f64, 0.0, 0.0)).expect("valid input");
+                if k + 1 == scans.len() {
+                    objects.extend(d.finish().expect("finish"));
+                }
                 for o in objects {
                     prop_assert!(o.center.x.is_finite() && o.center.y.is_finite());
                     prop_assert!(o.points.iter().all(|p| p.x.is_finite() && p.y.is_finite()));

@@ -59,7 +59,7 @@ use crate::error::{finite, CoreError, Result};
 /// filter finite, so no input can make a state NaN.
 const MAX_COORD: f64 = 1e6;
 /// Largest |stamp| in seconds; Unix time stays below it until the year 2286.
-const MAX_STAMP: f64 = 1e10;
+pub(crate) const MAX_STAMP: f64 = 1e10;
 /// Most points one predicted path may have, so that a tiny step cannot exhaust memory.
 const MAX_PREDICTION_STEPS: usize = 10_000;
 /// How much wider the manoeuvre pass's gate on d² is than [`TrackerConfig::gate`]: 4 doubles
@@ -183,7 +183,7 @@ impl TrackerConfig {
 }
 
 /// `value` if it is finite and within [lo, hi], else an error naming `field`.
-fn range(field: &str, value: f64, lo: f64, hi: f64) -> Result<f64> {
+pub(crate) fn range(field: &str, value: f64, lo: f64, hi: f64) -> Result<f64> {
     finite(field, value)?;
     if (lo..=hi).contains(&value) {
         Ok(value)
