@@ -26,6 +26,8 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 # A well-formed FLASER line with 4 beams and the fields after them.
 FLASER_OK = "FLASER 4 1.0 2.0 3.0 4.0 0.1 0.2 0.3 0.4 0.5 0.6 10.0 host 10.5"
+# The same a second later (the reader warns about scans that repeat a stamp).
+FLASER_LATER = FLASER_OK.replace(" 10.0 host 10.5", " 11.5 host 11.5")
 ROBOTLASER1_OK = (
     "ROBOTLASER1 0 -1.5 3.0 1.0 20.0 0.01 0 3 1.0 2.0 3.0 2 7 8 "
     "1.0 2.0 0.5 1.1 2.1 0.6 0 0 0 0 0 12.25 host 12.5"
@@ -76,22 +78,23 @@ def test_fr079_reads_4791_flaser_scans_of_360_beams() -> None:
     assert first.range_max == 80.0
 
 
-def test_intel_reads_910_flaser_scans_of_180_beams() -> None:
+def test_intel_reads_910_flaser_scans_of_180_beams_and_skips_the_4_stamped_back() -> None:
     # The data README says 911 keyframes; the file holds 910 FLASER lines (the 911th "FLASER"
-    # is a word in the header comment).
+    # is a word in the header comment). The keyframe stamps step back four times, each by under
+    # a second (the log is like that): those four scans are dropped, with one warning.
     ds = open_dataset(shared("intel-corrected.log.gz"))
-    scans = list(ds)
-    assert len(scans) == 910
+    with pytest.warns(RuntimeWarning, match=r"4 scans skipped for a stamp earlier .*first: .*intel-corrected\.log\.gz:\d+"):
+        scans = list(ds)
+    assert len(scans) == 906
+    assert [s.index for s in scans] == list(range(906))
     assert {len(s) for s in scans} == {180}
     np.testing.assert_allclose(scans[0].angles[[0, 1, -1]], np.radians([-90.0, -89.0, 89.0]))
     assert np.isfinite(np.array([s.pose for s in scans])).all()
     assert ds.stats == ReadStats(
-        scans=910, beams=910 * 180, invalid_returns=4172, skipped_lines=914, odometry=14541
+        scans=906, beams=906 * 180, invalid_returns=4168, skipped_lines=914, odometry=14541,
+        backward_stamps=4,
     )
-    # The keyframe stamps step back four times, each by under a second (the log is like that).
-    steps = np.diff([s.stamp for s in scans])
-    assert np.count_nonzero(steps < 0) == 4
-    assert steps.min() > -1.0
+    assert np.all(np.diff([s.stamp for s in scans]) > 0)
 
 
 def test_csail_reads_686_robotlaser1_scans_of_361_beams() -> None:
@@ -125,7 +128,7 @@ def test_use_poses_false_hides_poses_and_odometry() -> None:
 
 
 def test_stats_restart_on_each_pass(tmp_path: Path) -> None:
-    ds = CarmenDataset(write_log(tmp_path / "a.log", FLASER_OK, FLASER_OK))
+    ds = CarmenDataset(write_log(tmp_path / "a.log", FLASER_OK, FLASER_LATER))
     assert len(list(ds)) == 2
     assert len(list(ds)) == 2
     assert ds.stats.scans == 2
@@ -198,7 +201,7 @@ def test_comments_param_sync_neff_and_unknown_messages_are_skipped(tmp_path: Pat
         "RLASER 2 1 1 0 0 0 0 0 0 1.0 host 1.0",
         FLASER_OK,
         "ODOM 1 2 3 0 0 0 11.0 host 11.0",
-        FLASER_OK,
+        FLASER_LATER,
     )
     ds = CarmenDataset(path)
     scans = list(ds)
@@ -215,7 +218,7 @@ def test_rawlaser_is_read_on_request_and_takes_the_latest_odom(tmp_path: Path) -
     raw = "RAWLASER1 0 -1.0 2.0 1.0 10.0 0.01 0 3 1.0 2.0 3.0 0 5.0 host 5.0"
     path = write_log(
         tmp_path / "a.log",
-        raw,
+        raw.replace(" 5.0 host 5.0", " 3.0 host 3.0"),
         "ODOM 1 2 3 0 0 0 4.0 host 4.0",
         "ODOM 4 5 6 0 0 0 4.5 host 4.5",
         raw,
@@ -320,7 +323,7 @@ def test_scans_before_a_malformed_line_are_yielded(tmp_path: Path) -> None:
 
 
 def test_gzip_is_detected_by_magic_bytes_not_extension(tmp_path: Path) -> None:
-    text = f"# c\n{FLASER_OK}\n{FLASER_OK}\n"
+    text = f"# c\n{FLASER_OK}\n{FLASER_LATER}\n"
     zipped = tmp_path / "zipped.log"  # gzip content, no .gz suffix
     zipped.write_bytes(gzip.compress(text.encode()))
     plain = tmp_path / "plain.log.gz"  # plain text despite the suffix
@@ -521,8 +524,11 @@ def writable_scans(draw: st.DrawFn) -> Scan:
 @settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
-@given(scans=st.lists(writable_scans(), max_size=5))
+@given(scans=st.lists(writable_scans(), max_size=5, unique_by=lambda s: s.stamp))
 def test_writer_round_trip_property(tmp_path: Path, scans: list[Scan]) -> None:
+    # In time order: the reader drops a scan stamped at or before the one it yielded last.
+    for scan, stamp in zip(scans, sorted(s.stamp for s in scans)):
+        scan.stamp = stamp
     out = tmp_path / "prop.log"
     assert write_robotlaser1(out, scans) == len(scans)
     assert_same_scans(scans, list(CarmenDataset(out)))

@@ -15,7 +15,7 @@ from dynslam.cli import main
 from dynslam.datasets import open_dataset, write_recording
 from dynslam.evaluation import load_detections
 
-SUMMARY_KEYS = {"scans", "cycles", "objects", "tracks", "ms_per_cycle"}
+SUMMARY_KEYS = {"scans", "cycles", "objects", "tracks", "ms_per_cycle", "skipped", "duplicate_stamps"}
 
 
 @pytest.fixture(scope="module")

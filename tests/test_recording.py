@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from dynslam.datasets import (
     FORMAT_TAG,
+    MAX_STAMP,
     CarmenDataset,
     RecordingDataset,
     Scan,
@@ -52,6 +53,8 @@ def assert_identical(written: list[Scan], read: list[Scan], path: Path) -> None:
 
 
 any_float = st.floats(allow_nan=True, allow_infinity=True)
+# Stamps the reader takes (finite, within MAX_STAMP); the test sorts them into time order.
+stamp_float = st.floats(min_value=-MAX_STAMP, max_value=MAX_STAMP)
 
 
 @st.composite
@@ -61,7 +64,7 @@ def scans(draw: st.DrawFn) -> Scan:
     return Scan(
         ranges=draw(st.lists(any_float, min_size=n, max_size=n)),
         angles=draw(st.lists(any_float, min_size=n, max_size=n)),
-        stamp=draw(any_float),
+        stamp=draw(stamp_float),
         range_min=draw(any_float),
         range_max=draw(any_float),
         pose=draw(pose),
@@ -73,8 +76,11 @@ def scans(draw: st.DrawFn) -> Scan:
 @settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
-@given(written=st.lists(scans(), max_size=6))
+@given(written=st.lists(scans(), max_size=6, unique_by=lambda s: s.stamp))
 def test_recording_round_trips_exactly(tmp_path: Path, written: list[Scan]) -> None:
+    # In time order: the reader drops a scan stamped at or before the one it yielded last.
+    for scan, stamp in zip(written, sorted(s.stamp for s in written)):
+        scan.stamp = stamp
     path = tmp_path / "prop.npz"
     assert write_recording(path, written) == len(written)
     assert_identical(written, list(RecordingDataset(path)), path)
@@ -197,7 +203,7 @@ def test_bad_key_is_named(
 
 def test_object_array_is_refused(tmp_path: Path, arrays: dict[str, np.ndarray]) -> None:
     arrays["stamps"] = np.array([1.0, None], dtype=object)
-    with pytest.raises(LogFormatError, match="key 'stamps': .*allow_pickle"):
+    with pytest.raises(LogFormatError, match="key 'stamps': holds Python objects"):
         read_modified(tmp_path, arrays)
 
 

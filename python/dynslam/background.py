@@ -99,6 +99,7 @@ import numpy as np
 from dynslam import _core
 from dynslam.datasets import Dataset, Scan, open_dataset
 from dynslam.errors import DynslamError
+from dynslam.outputs import write_text
 
 __all__ = [
     "LABELLING_METHOD",
@@ -609,11 +610,8 @@ def write_labels(
     out = Path(path_out)
     if out.is_dir():
         out = out / f"{truth['scenario']}.truth.json"
-    text = json.dumps(truth, separators=(",", ":"), allow_nan=False)
-    try:
-        out.write_text(text, encoding="utf-8")
-    except OSError as error:
-        raise DynslamError(f"{out}: cannot write the truth file: {error.strerror}") from error
+    # Written whole or not at all: a full disk keeps the previous truth file.
+    write_text(out, json.dumps(truth, separators=(",", ":"), allow_nan=False))
     background = truth["labelling"]["background"]
     counts = truth["labelling"]["counts"]
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -22,7 +23,12 @@ def _cmd_sim(args: argparse.Namespace) -> int:
             print(f"{name:20s} {description}")
         return 0
     run = sim.simulate(
-        args.scenario, args.out, seed=args.seed, progress=not args.quiet, noise=args.noise
+        args.scenario,
+        args.out,
+        seed=args.seed,
+        progress=not args.quiet,
+        noise=args.noise,
+        max_scans=args.max_scans,
     )
     print(
         f"scenario {run.scenario} (seed {run.seed}, {run.noise} lidar): "
@@ -41,26 +47,38 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     from dynslam.datasets import open_dataset
     from dynslam.detection import DetectorConfig, detect_log
     from dynslam.evaluation import write_detections
+    from dynslam.outputs import check_outputs, replacing
 
-    config = DetectorConfig.from_toml(args.config) if args.config else DetectorConfig()
+    poses_file = None if args.poses in ("log", "fixed", "slam") else Path(args.poses)
+    check_outputs(
+        [args.out, args.poses_out],
+        [args.log, args.config, poses_file, args.footprint and Path(args.footprint)],
+    )
+    config = (
+        DetectorConfig.from_toml(args.config)
+        if args.config
+        else DetectorConfig()
+    )
     if args.literal:
         config.mode = "literal"
     footprint = _footprint(args)
-    dataset = open_dataset(args.log, footprint=footprint)
+    limits = _read_limits(args)
+    dataset = open_dataset(args.log, footprint=footprint, limits=limits)
     table = None
     slam_run = None
     if args.poses == "slam":
-        slam_run = _slam_log(args.log, use_poses=not args.no_log_poses, quiet=args.quiet, footprint=footprint)
-    elif args.poses not in ("log", "fixed"):
+        slam_run = _slam_log(
+            args.log, use_poses=not args.no_log_poses, quiet=args.quiet, footprint=footprint, limits=limits
+        )
+    elif poses_file is not None:
         from dynslam.slam_eval import read_poses
 
-        stamps, poses = read_poses(Path(args.poses))
+        stamps, poses = read_poses(poses_file)
         table = {float(s): p for s, p in zip(stamps, poses)}
 
     def scans():
         if slam_run is not None:
-            # The scans SLAM kept (not those it skipped for a stamp going backwards), at their
-            # optimised poses: no second read of the log.
+            # The scans SLAM took, at their optimised poses: no second read of the log.
             for scan, pose in zip(slam_run["slam"].taken, slam_run["poses"]):
                 scan.pose = np.asarray(pose)
                 yield scan
@@ -89,17 +107,38 @@ def _cmd_detect(args: argparse.Namespace) -> int:
 
     progress = tqdm(scans(), desc=f"detect {dataset.name}", unit="scan", disable=args.quiet or None)
     run = detect_log(progress, config, on_objects=collect)
-    write_detections(args.out, records)
+    if run.scans == 0:
+        raise _no_scans(args.log, dataset.stats)
+    with replacing(args.out) as partial:
+        write_detections(partial, records)
+    stats = slam_run["stats"] if slam_run is not None else dataset.stats
+    summary = {
+        **run.summary(),
+        "skipped": stats.backward_stamps,
+        "duplicate_stamps": stats.duplicate_stamps,
+    }
     if footprint is not None:
-        summary_extra = {"footprint_returns": (slam_run or {}).get("footprint_returns", dataset.stats.footprint_returns)}
-    else:
-        summary_extra = {}
+        summary["footprint_returns"] = stats.footprint_returns
     if args.poses_out is not None:
         from dynslam.slam_eval import write_poses
 
-        write_poses(args.poses_out, np.array([t for t, _ in used]), np.array([p for _, p in used]).reshape(-1, 3))
-    print(json.dumps({**run.summary(), **summary_extra}))
+        with replacing(args.poses_out) as partial:
+            write_poses(partial, np.array([t for t, _ in used]), np.array([p for _, p in used]).reshape(-1, 3))
+    print(json.dumps(summary))
     return 0
+
+
+def _read_limits(args: argparse.Namespace):
+    """The ``--max-beams`` and ``--max-line-bytes`` bounds as :class:`ReadLimits`."""
+    from dynslam.datasets import ReadLimits
+
+    return ReadLimits(max_beams=args.max_beams, max_line_bytes=args.max_line_bytes)
+
+
+def _no_scans(log: Path, stats) -> DynslamError:
+    """The error for a log that gave no laser scan (empty, another format, binary garbage)."""
+    detail = f" ({stats.skipped_lines} lines read, none a laser scan)" if stats.skipped_lines else ""
+    return DynslamError(f"{log}: no scans{detail}")
 
 
 def _footprint(args: argparse.Namespace):
@@ -111,27 +150,28 @@ def _footprint(args: argparse.Namespace):
     return Footprint.parse(args.footprint)
 
 
-def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", footprint=None) -> dict:
-    """Runs SLAM over every scan of ``log`` (behaviour of :func:`dynslam.slam.run_slam`: a scan
-    stamped earlier than the one before it is skipped, with a warning on stderr; any other scan
-    SLAM refuses is an error naming it). Returns the SLAM object and the kept scans' indices,
-    stamps and optimised poses, with timing."""
+def _slam_log(
+    log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", footprint=None, limits=None
+) -> dict:
+    """Runs SLAM over every scan of ``log`` (the reader drops a scan stamped at or before the one
+    before it, with a warning; any scan SLAM refuses is an error naming it). Returns the SLAM
+    object, the read statistics and the kept scans' indices, stamps and optimised poses, with
+    timing."""
     import time
 
     import numpy as np
     from tqdm import tqdm
 
     from dynslam.datasets import open_dataset
-    from dynslam.slam import Slam, in_time_order
+    from dynslam.slam import Slam
 
-    dataset = open_dataset(log, use_poses=use_poses, footprint=footprint)
+    dataset = open_dataset(log, use_poses=use_poses, footprint=footprint, limits=limits)
     slam = Slam()
     kept: list[int] = []
-    skipped: list[str] = []
     first_stamp = last = None
     t0 = time.perf_counter()
     progress = tqdm(dataset, desc=f"{desc} {dataset.name}", unit="scan", disable=quiet or None)
-    for scan in in_time_order(progress, skipped):
+    for scan in progress:
         try:
             slam.update(scan)
         except DynslamError as e:
@@ -142,20 +182,14 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", fo
             first_stamp = scan.stamp
         last = scan.stamp
         kept.append(scan.index)
+    if not kept or first_stamp is None or last is None:
+        raise _no_scans(log, dataset.stats)
     slam.finish()
     seconds = time.perf_counter() - t0
-    if skipped:
-        print(
-            f"dynslam: warning: {len(skipped)} scans skipped for a stamp earlier than the "
-            f"previous one (first: {skipped[0]})",
-            file=sys.stderr,
-        )
-    if not kept or first_stamp is None or last is None:
-        raise DynslamError(f"{log}: no scans")
     stamps, poses = slam.trajectory_arrays()
     # The first scan SLAM took carries the log's pose already unless the log's poses were ignored.
     first = slam.taken[0].pose if slam.taken else None
-    anchor = first if first is not None else _first_log_pose(log)
+    anchor = first if first is not None else _first_log_pose(log, limits)
     if anchor is not None:
         # SLAM's frame starts at [0 0 0]; anchored at the log's first pose, detections, maps and
         # labels of one log share the log's frame.
@@ -164,9 +198,8 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", fo
         poses = np.array([compose(anchor, p) for p in poses]).reshape(-1, 3)
     return {
         "slam": slam,
-        "footprint_returns": dataset.stats.footprint_returns,
+        "stats": dataset.stats,
         "kept": kept,
-        "skipped": len(skipped),
         "stamps": stamps,
         "poses": poses,
         "seconds": seconds,
@@ -174,29 +207,46 @@ def _slam_log(log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", fo
     }
 
 
-def _first_log_pose(log: Path) -> np.ndarray | None:
+def _first_log_pose(log: Path, limits=None) -> np.ndarray | None:
     """The laser pose of the log's first scan, or None when the log has none."""
     import numpy as np
 
     from dynslam.datasets import open_dataset
 
-    for scan in open_dataset(log):
+    for scan in open_dataset(log, limits=limits):
         return None if scan.pose is None else np.asarray(scan.pose, dtype=np.float64)
     return None
 
 
 def _cmd_slam(args: argparse.Namespace) -> int:
+    from dynslam.outputs import check_outputs, replacing
     from dynslam.slam_eval import write_poses
 
-    run = _slam_log(args.log, use_poses=not args.no_log_poses, quiet=args.quiet, footprint=_footprint(args))
+    inputs = [args.log, args.footprint and Path(args.footprint)]
+    check_outputs([args.out], inputs)
+    if args.map is not None:
+        from dynslam.maps import map_file_names
+
+        # The map writer makes the prefix's folder; the poses file's folder must exist.
+        check_outputs([args.out, *map_file_names(args.map)], inputs, make_folders=True)
+    run = _slam_log(
+        args.log,
+        use_poses=not args.no_log_poses,
+        quiet=args.quiet,
+        footprint=_footprint(args),
+        limits=_read_limits(args),
+    )
     slam = run["slam"]
-    write_poses(args.out, run["stamps"], run["poses"])
+    stats = run["stats"]
+    with replacing(args.out) as partial:
+        write_poses(partial, run["stamps"], run["poses"])
     summary = {
         "scans": len(run["kept"]),
-        "skipped": run["skipped"],
+        "skipped": stats.backward_stamps,
+        "duplicate_stamps": stats.duplicate_stamps,
         "keyframes": slam.keyframes,
         "loop_closures": slam.loop_closures,
-        "footprint_returns": run["footprint_returns"],
+        "footprint_returns": stats.footprint_returns,
         "seconds": round(run["seconds"], 4),
         "realtime_factor": round(run["duration"] / run["seconds"], 3) if run["seconds"] > 0 else None,
     }
@@ -205,11 +255,11 @@ def _cmd_slam(args: argparse.Namespace) -> int:
         from dynslam.maps import write_map_files
 
         # The scans SLAM kept, at their optimised poses: no second read of the log.
-        grid, stats = build_map(slam.taken, run["poses"], remove_dynamic=True)
+        grid, map_stats = build_map(slam.taken, run["poses"], remove_dynamic=True)
         files = write_map_files(args.map, grid)
         summary["map"] = {
             "files": [str(f) for f in files],
-            "excluded_beams": stats.excluded_beams,
+            "excluded_beams": map_stats.excluded_beams,
             "shape": list(grid.shape),
         }
     print(json.dumps(summary))
@@ -218,9 +268,15 @@ def _cmd_slam(args: argparse.Namespace) -> int:
 
 def _cmd_label(args: argparse.Namespace) -> int:
     from dynslam.background import write_labels
+    from dynslam.datasets import log_name, open_dataset
+    from dynslam.outputs import check_outputs
 
-    options = {"dataset_options": {"topic": args.topic}} if args.topic else {}
-    summary = write_labels(args.log, args.out, margin=args.margin, min_beams=args.min_beams, **options)
+    # A folder gets NAME.truth.json, NAME being the truth's scenario: the log's name.
+    target = args.out / f"{log_name(args.log)}.truth.json" if args.out.is_dir() else args.out
+    check_outputs([target], [args.log])
+    options = {"topic": args.topic} if args.topic else {}
+    dataset = open_dataset(args.log, limits=_read_limits(args), **options)
+    summary = write_labels(dataset, target, margin=args.margin, min_beams=args.min_beams)
     print(json.dumps(summary.to_dict()) if args.json else summary.format_table())
     return 0
 
@@ -237,24 +293,41 @@ def _cmd_eval_slam(args: argparse.Namespace) -> int:
 def _cmd_eval(args: argparse.Namespace) -> int:
     from dynslam import evaluation
 
+    truth = evaluation.load_truth(args.truth)
+    detections = evaluation.load_detections(args.detections)
+    _check_same_log(detections, truth, args.truth)
     poses = None
     if args.poses is not None:
         from dynslam.slam_eval import read_poses
 
         stamps, rows = read_poses(args.poses)
-        truth = evaluation.load_truth(args.truth)
         if len(stamps) != len(truth.scans):
             raise DynslamError(f"{args.poses}: {len(stamps)} poses but {len(truth.scans)} scans in {args.truth}")
         for k, (stamp, ts) in enumerate(zip(stamps, truth.scans)):
             if abs(float(stamp) - ts.stamp) > 1e-3:
                 raise DynslamError(f"{args.poses}: pose {k} has stamp {stamp}, scan {k} of {args.truth} {ts.stamp}")
         poses = rows.tolist()
-    result = evaluation.evaluate(args.detections, args.truth, poses, match_radius=args.radius)
+    result = evaluation.score(detections, evaluation.in_frame_of(truth, poses), match_radius=args.radius)
     if args.json:
         print(json.dumps(result.to_dict()))
     else:
         print(result.format_table())
     return 0
+
+
+def _check_same_log(detections, truth, truth_path: Path) -> None:
+    """Raise naming the first detection whose stamp is not that of its scan in the truth: the
+    detections were made on another log (a scan count that happens to agree says nothing)."""
+    for d in detections:
+        if 0 <= d.scan < len(truth.scans):
+            expected = truth.scans[d.scan].stamp
+            # Both files write the log's stamps exactly; the margin is for hand-made files.
+            if abs(d.stamp - expected) > 1e-6:
+                raise DynslamError(
+                    f"{d.source}:{d.line}: scan {d.scan} has stamp {d.stamp!r}, but scan {d.scan} "
+                    f"of {truth_path} (scenario {truth.scenario!r}) has stamp {expected!r}: the "
+                    "detections are of another log"
+                )
 
 
 def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] | None) -> int:
@@ -338,9 +411,24 @@ def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _read_limit_arguments(p: argparse.ArgumentParser) -> None:
+    """``--max-beams`` and ``--max-line-bytes``: the bounds that keep a damaged log from taking
+    all memory (:class:`dynslam.datasets.ReadLimits`)."""
+    from dynslam.datasets import DEFAULT_MAX_BEAMS, DEFAULT_MAX_LINE_BYTES
+
+    p.add_argument(
+        "--max-beams", type=int, default=DEFAULT_MAX_BEAMS, metavar="N",
+        help=f"refuse a scan of more than N beams (default {DEFAULT_MAX_BEAMS})",
+    )
+    p.add_argument(
+        "--max-line-bytes", type=int, default=DEFAULT_MAX_LINE_BYTES, metavar="N",
+        help=f"refuse a CARMEN log line longer than N bytes (default {DEFAULT_MAX_LINE_BYTES})",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     from dynslam import __version__
-    from dynslam.sim import DEFAULT_SCENARIO
+    from dynslam.sim import DEFAULT_MAX_SCANS, DEFAULT_SCENARIO
 
     parser = argparse.ArgumentParser(
         prog="dynslam",
@@ -365,6 +453,13 @@ def _parser() -> argparse.ArgumentParser:
         help="lidar noise model, overriding the world's [lidar] noise: 'ideal' (exact geometry and "
         "poses) or 'realistic' (range- and incidence-dependent noise, mixed pixels, jitter, "
         "reflectivity dropouts, log poses that drift like odometry)",
+    )
+    p.add_argument(
+        "--max-scans",
+        type=int,
+        default=DEFAULT_MAX_SCANS,
+        metavar="N",
+        help=f"refuse a world of more than N scans (default {DEFAULT_MAX_SCANS}), which would fill the disk",
     )
     p.add_argument("--list", action="store_true", help="list the built-in scenarios")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -395,6 +490,7 @@ def _parser() -> argparse.ArgumentParser:
         "--poses-out", type=Path, metavar="FILE",
         help="also write the laser pose each scan was detected at (stamp x y theta)",
     )
+    _read_limit_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_detect)
 
@@ -418,6 +514,7 @@ def _parser() -> argparse.ArgumentParser:
         help="the robot's own footprint in the laser frame, whose returns are dropped before SLAM "
         "and mapping: --footprint='x,y;x,y;x,y...' (with '=' when it starts with '-') or a TOML file with polygon = [[x, y], ...]",
     )
+    _read_limit_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_slam)
 
@@ -429,6 +526,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=0.2, help="foreground: shorter than background by (m)")
     p.add_argument("--min-beams", type=int, default=3, help="fewest beams of a labelled object")
     p.add_argument("--topic", help="LaserScan topic of a bag")
+    _read_limit_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_label)
 
@@ -485,21 +583,30 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings (a log's stamps out of order, ...) as one ``dynslam: warning:`` line."""
+    print(f"dynslam: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the command line; returns the exit status."""
     parser = _parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except DynslamError as e:
-        print(f"dynslam: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        print(f"dynslam: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("dynslam: interrupted", file=sys.stderr)
-        return 130
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.showwarning = _show_warning
+        try:
+            return int(args.func(args))
+        except DynslamError as e:
+            print(f"dynslam: error: {e}", file=sys.stderr)
+            return 2
+        except OSError as e:
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"dynslam: error: {where}{e.strerror or e}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("dynslam: interrupted", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -19,12 +18,8 @@ import numpy as np
 
 from dynslam import _core
 from dynslam.datasets import Scan
+from dynslam.config_io import read_config
 from dynslam.errors import DynslamError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
 
 __all__ = ["DetectionRun", "Detector", "DetectorConfig", "DynamicObject", "TrackerConfig", "detect_log"]
 
@@ -167,15 +162,10 @@ class DetectorConfig:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> DetectorConfig:
-        """A configuration from a TOML file (keys as the fields; a ``[tracking]`` table)."""
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as e:
-            raise DynslamError(f"{path}: cannot read config: {e.strerror}") from e
-        except tomllib.TOMLDecodeError as e:
-            raise DynslamError(f"{path}: {e}") from e
-        return cls.from_dict(data, str(path))
+        """A configuration from a TOML file (keys as the fields; a ``[tracking]`` table); a file
+        that is not UTF-8, malformed TOML or a bad value raises :class:`DynslamError` naming the
+        file and the key."""
+        return cls.from_dict(read_config(path, cls, "detector config"), str(path))
 
     def validate(self, source: str = "config") -> None:
         """Raises :class:`DynslamError` naming the first bad field (checked by the core)."""

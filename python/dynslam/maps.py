@@ -72,6 +72,10 @@ PNG
 ---
 :func:`write_png` writes an 8-bit grayscale PNG with the PGM's colours, north (+y) at the top,
 with :mod:`zlib` and :mod:`struct` only.
+
+Every writer writes a temporary file beside its output and renames it over the output once
+complete (:func:`dynslam.outputs.replacing`): a full disk leaves the previous map as it was, and
+the error names the file.
 """
 
 from __future__ import annotations
@@ -89,6 +93,7 @@ from xml.sax.saxutils import escape, quoteattr
 import numpy as np
 
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.outputs import write_bytes, write_text
 
 __all__ = [
     "FREE_PIXEL",
@@ -97,6 +102,7 @@ __all__ = [
     "OCCUPIED_PIXEL",
     "UNKNOWN_PIXEL",
     "map_arrays",
+    "map_file_names",
     "read_ieee1873",
     "read_ros_map",
     "write_ieee1873",
@@ -190,9 +196,10 @@ def write_ros_map(prefix: str | Path, grid_or_arrays: Any) -> tuple[Path, Path]:
     yaml = prefix.with_name(prefix.name + ".yaml")
     height, width = m.classes.shape
     header = f"P5\n# CREATOR: dynslam {m.resolution:.3f} m/pix\n{width} {height}\n255\n"
-    pgm.write_bytes(header.encode("ascii") + _pixels(m.classes).tobytes())
+    write_bytes(pgm, header.encode("ascii") + _pixels(m.classes).tobytes())
     x, y, yaw = m.origin
-    yaml.write_text(
+    write_text(
+        yaml,
         f"image: {pgm.name}\n"
         f"resolution: {m.resolution!r}\n"
         f"origin: [{x!r}, {y!r}, {yaw!r}]\n"
@@ -200,7 +207,6 @@ def write_ros_map(prefix: str | Path, grid_or_arrays: Any) -> tuple[Path, Path]:
         f"occupied_thresh: {OCCUPIED_THRESH}\n"
         f"free_thresh: {FREE_THRESH}\n"
         "mode: trinary\n",
-        encoding="utf-8",
     )
     return pgm, yaml
 
@@ -552,9 +558,7 @@ def write_ieee1873(
         f'    <cell x="{i}" y="{j}" value="{v}"/>\n'
         for i, j, v in zip(xs.ravel().tolist(), ys.ravel().tolist(), values.ravel().tolist())
     )
-    path = Path(path)
-    path.write_text("".join(head) + body + "  </cells>\n</grid_map>\n", encoding="utf-8")
-    return path
+    return write_text(path, "".join(head) + body + "  </cells>\n</grid_map>\n")
 
 
 def _attr_number(path: Path, elem: ET.Element, where: str, name: str, kind: type) -> Any:
@@ -728,18 +732,24 @@ def write_png(path: str | Path, grid_or_arrays: Any, *, scale: int = 1) -> Path:
         + _png_chunk(b"IDAT", zlib.compress(raw, 9))
         + _png_chunk(b"IEND", b"")
     )
-    path = Path(path)
-    path.write_bytes(png)
-    return path
+    return write_bytes(path, png)
+
+
+def map_file_names(prefix: str | Path) -> list[Path]:
+    """The files :func:`write_map_files` writes: ``PREFIX.pgm``, ``.yaml``, ``.xml``, ``.png``."""
+    prefix = Path(prefix)
+    return [prefix.with_name(prefix.name + suffix) for suffix in (".pgm", ".yaml", ".xml", ".png")]
 
 
 def write_map_files(prefix: str | Path, grid_or_arrays: Any) -> list[Path]:
     """Write the map in every format: ``PREFIX.pgm`` + ``PREFIX.yaml`` (ROS), ``PREFIX.xml``
-    (IEEE 1873) and ``PREFIX.png``, making ``PREFIX``'s folder if need be; returns the four paths."""
+    (IEEE 1873) and ``PREFIX.png``, making ``PREFIX``'s folder if need be; returns the four paths
+    (:func:`map_file_names`)."""
     prefix = Path(prefix)
     if prefix.parent != Path(""):
         prefix.parent.mkdir(parents=True, exist_ok=True)
-    pgm, yaml = write_ros_map(prefix, grid_or_arrays)
-    xml = write_ieee1873(prefix.with_name(prefix.name + ".xml"), grid_or_arrays)
-    png = write_png(prefix.with_name(prefix.name + ".png"), grid_or_arrays)
+    pgm, yaml, xml, png = map_file_names(prefix)
+    write_ros_map(prefix, grid_or_arrays)
+    write_ieee1873(xml, grid_or_arrays)
+    write_png(png, grid_or_arrays)
     return [pgm, yaml, xml, png]

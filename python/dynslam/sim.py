@@ -14,14 +14,18 @@ from pathlib import Path
 import numpy as np
 
 from dynslam import _core
-from dynslam.datasets import Scan, write_robotlaser1
+from dynslam.config_io import read_text
+from dynslam.datasets import RobotLaser1Writer, Scan
 from dynslam.errors import DynslamError
+from dynslam.outputs import cannot_write, check_outputs, write_text
 
 __all__ = [
+    "DEFAULT_MAX_SCANS",
     "DEFAULT_SCENARIO",
     "NOISE_MODELS",
     "TRUTH_FORMAT",
     "SimRun",
+    "check_name",
     "load_simulator",
     "scenario_names",
     "simulate",
@@ -32,6 +36,10 @@ __all__ = [
 DEFAULT_SCENARIO: str = _core.DEFAULT_SCENARIO
 #: Format tag of the ground-truth files.
 TRUTH_FORMAT = "dynslam-truth/1"
+#: Most scans :func:`simulate` records unless told otherwise (``--max-scans``): over half an
+#: hour at 10 Hz, about 350 MB of log and truth at 720 beams. A world asking for more is more
+#: likely a typo than a plan, and would fill the disk.
+DEFAULT_MAX_SCANS = 20_000
 #: The lidar noise models a world's ``[lidar] noise`` (or the ``noise=`` override) may name:
 #: ``ideal`` (exact geometry and poses, the default) and ``realistic`` (range noise growing with
 #: range and incidence, mixed pixels, jitter, reflectivity dropouts, drifting logged poses).
@@ -49,7 +57,8 @@ def load_simulator(
     """A simulator for a built-in scenario name or a world file (``.toml`` or ``.json``).
 
     ``noise`` (``"ideal"`` or ``"realistic"``) overrides the world's ``[lidar] noise``; ``None``
-    keeps it (``ideal`` unless the world says otherwise).
+    keeps it (``ideal`` unless the world says otherwise). A world file must be UTF-8 and its
+    ``name``, which names the output files, a plain file stem (see :func:`check_name`).
     """
     if seed < 0:
         raise DynslamError(f"seed must be >= 0, got {seed}")
@@ -57,14 +66,34 @@ def load_simulator(
         raise DynslamError(f"noise must be one of {', '.join(NOISE_MODELS)}, got {noise!r}")
     path = Path(scenario)
     if path.suffix.lower() in (".toml", ".json"):
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as e:
-            raise DynslamError(f"{path}: cannot read world file: {e.strerror}") from e
+        text = read_text(path, "world file")
         if path.suffix.lower() == ".toml":
-            return _core.Simulator.from_toml(text, str(path), seed, noise)
-        return _core.Simulator.from_json(text, str(path), seed, noise)
+            sim = _core.Simulator.from_toml(text, str(path), seed, noise)
+        else:
+            sim = _core.Simulator.from_json(text, str(path), seed, noise)
+        check_name(sim.name, str(path))
+        return sim
     return _core.Simulator.scenario(str(scenario), seed, noise)
+
+
+def check_name(name: str, source: str) -> None:
+    """Raise :class:`DynslamError` unless the world ``name`` is a plain file stem: the outputs are
+    ``NAME.clf`` and ``NAME.truth.json`` inside the output folder, so it must not be empty, start
+    with a dot (hidden files, ``..``), hold a path separator or a control character, or exceed
+    200 bytes (file names end at 255 with the suffixes added)."""
+    bad = [c for c in name if c in "/\\" or ord(c) < 32 or ord(c) == 127]
+    problem = (
+        "is empty" if not name
+        else "starts with '.'" if name.startswith(".")
+        else f"holds {bad[0]!r}" if bad
+        else "is longer than 200 bytes" if len(name.encode("utf-8")) > 200
+        else None
+    )  # fmt: skip
+    if problem is not None:
+        raise DynslamError(
+            f"{source}: name {name!r} {problem}; it names the output files NAME.clf and "
+            "NAME.truth.json, so it must be a plain file name"
+        )
 
 
 def to_scan(sim: _core.Simulator, s: _core.SimScan, angles: np.ndarray) -> Scan:
@@ -119,42 +148,9 @@ def iter_scans(sim: _core.Simulator) -> Iterator[tuple[Scan, _core.SimScan]]:
         yield to_scan(sim, s, angles), s
 
 
-def simulate(
-    scenario: str | Path = DEFAULT_SCENARIO,
-    out_dir: str | Path = ".",
-    seed: int = 0,
-    progress: bool = False,
-    noise: str | None = None,
-) -> SimRun:
-    """Runs a scenario; writes ``NAME.clf`` (CARMEN ROBOTLASER1) and ``NAME.truth.json``.
-
-    ``noise`` overrides the world's lidar noise model (see :func:`load_simulator`). The log's
-    poses are the logged ones (drifting odometry with ``realistic``), the truth file's the true
-    ones.
-    """
-    sim = load_simulator(scenario, seed, noise)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    log_path = out / f"{sim.name}.clf"
-    truth_path = out / f"{sim.name}.truth.json"
-    spec = json.loads(sim.spec_json())
-    records: list[dict] = []
-    counted = 0
-
-    def scans() -> Iterator[Scan]:
-        nonlocal counted
-        pairs = iter_scans(sim)
-        if progress:
-            from tqdm import tqdm
-
-            pairs = tqdm(pairs, total=sim.scans, desc=f"sim {sim.name}", unit="scan")
-        for scan, truth in pairs:
-            records.append(truth_record(truth))
-            counted += sum(1 for m in truth.movers if m["speed"] > 0.2 and m["hits"] >= 5)
-            yield scan
-
-    write_robotlaser1(log_path, scans(), hostname="dynslam-sim")
-    truth = {
+def _truth(sim: _core.Simulator, seed: int, spec: dict, records: list[dict]) -> dict:
+    """The ground-truth file's content (``dynslam-truth/1``) of a run of ``sim``."""
+    return {
         "format": TRUTH_FORMAT,
         "scenario": sim.name,
         "seed": seed,
@@ -175,7 +171,63 @@ def simulate(
         "world": spec,
         "scans": records,
     }
-    truth_path.write_text(json.dumps(truth, separators=(",", ":")), encoding="utf-8")
+
+
+def simulate(
+    scenario: str | Path = DEFAULT_SCENARIO,
+    out_dir: str | Path = ".",
+    seed: int = 0,
+    progress: bool = False,
+    noise: str | None = None,
+    max_scans: int = DEFAULT_MAX_SCANS,
+) -> SimRun:
+    """Runs a scenario; writes ``NAME.clf`` (CARMEN ROBOTLASER1) and ``NAME.truth.json``.
+
+    ``noise`` overrides the world's lidar noise model (see :func:`load_simulator`). The log's
+    poses are the logged ones (drifting odometry with ``realistic``), the truth file's the true
+    ones. A scenario of more than ``max_scans`` scans is refused before anything is written, as
+    are outputs that cannot be written (:func:`dynslam.outputs.check_outputs`). The two files
+    replace the previous ones together, once both are complete, so that an error (a full disk)
+    leaves the previous pair as it was and names the file.
+    """
+    sim = load_simulator(scenario, seed, noise)
+    if sim.scans > max_scans:
+        raise DynslamError(
+            f"{scenario}: scans = {sim.scans} is more than max_scans = {max_scans} "
+            "(--max-scans raises the limit)"
+        )
+    out = Path(out_dir)
+    log_path = out / f"{sim.name}.clf"
+    truth_path = out / f"{sim.name}.truth.json"
+    check_outputs([log_path, truth_path], [Path(scenario)], make_folders=True)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = json.loads(sim.spec_json())
+    records: list[dict] = []
+    counted = 0
+
+    def scans() -> Iterator[Scan]:
+        nonlocal counted
+        pairs = iter_scans(sim)
+        if progress:
+            from tqdm import tqdm
+
+            pairs = tqdm(pairs, total=sim.scans, desc=f"sim {sim.name}", unit="scan")
+        for scan, truth in pairs:
+            records.append(truth_record(truth))
+            counted += sum(1 for m in truth.movers if m["speed"] > 0.2 and m["hits"] >= 5)
+            yield scan
+
+    # The pair is replaced together once both are complete (the truth renamed just before the
+    # log): an error leaves the previous log and truth as they were.
+    try:
+        with RobotLaser1Writer(log_path, "dynslam-sim") as log:
+            for scan in scans():
+                log.write(scan)
+            log.flush()
+            truth = _truth(sim, seed, spec, records)
+            write_text(truth_path, json.dumps(truth, separators=(",", ":")))
+    except OSError as error:  # the log's (write_text names the truth in its own error)
+        raise cannot_write(log_path, error) from None
     return SimRun(
         scenario=sim.name,
         seed=seed,

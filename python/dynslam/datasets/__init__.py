@@ -7,7 +7,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dynslam.datasets.base import Dataset, ReadStats
+from dynslam.datasets.base import (
+    DEFAULT_MAX_BEAMS,
+    DEFAULT_MAX_LINE_BYTES,
+    MAX_STAMP,
+    Dataset,
+    ReadLimits,
+    ReadStats,
+    log_name,
+)
 from dynslam.datasets.carmen import CarmenDataset, RobotLaser1Writer, flaser_angle_step, write_robotlaser1
 from dynslam.datasets.footprint import Footprint
 from dynslam.datasets.npz import FORMAT_TAG, RecordingDataset, write_recording
@@ -16,10 +24,14 @@ from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError
 
 __all__ = [
+    "DEFAULT_MAX_BEAMS",
+    "DEFAULT_MAX_LINE_BYTES",
     "FORMAT_TAG",
+    "MAX_STAMP",
     "CarmenDataset",
     "Dataset",
     "Footprint",
+    "ReadLimits",
     "ReadStats",
     "RecordingDataset",
     "RobotLaser1Writer",
@@ -27,6 +39,7 @@ __all__ = [
     "RosbagDataset",
     "Scan",
     "flaser_angle_step",
+    "log_name",
     "open_dataset",
     "read_person_labels",
     "unpacked_bag",
@@ -38,7 +51,8 @@ __all__ = [
 def open_dataset(path: str | Path, footprint: Footprint | None = None, **options: object) -> Dataset:
     """The reader for the log at ``path``, given ``options`` (keyword arguments of that reader).
 
-    ``footprint`` masks the robot's own returns in every scan (:class:`Footprint`).
+    ``footprint`` masks the robot's own returns in every scan (:class:`Footprint`). Every
+    reader takes ``use_poses`` and ``limits`` (:class:`ReadLimits`).
 
     - ``.npz``: :class:`RecordingDataset`, dynslam's own recordings;
     - ``.bag``: :class:`RosbagDataset` (ROS 1); ``.zip`` holding one ``.bag``: the same, unpacked

@@ -22,15 +22,22 @@ Blank lines are ignored; comments (``#``), ``PARAM``, ``SYNC``, ``NEFF``, unknow
 and laser messages not selected through ``messages`` are skipped and counted in
 :attr:`ReadStats.skipped_lines`. A malformed laser or ODOM line raises
 :class:`~dynslam.errors.LogFormatError` with the file, the 1-based line number and the field at
-fault. A NaN or infinite *range* is not an error: it is an invalid return.
+fault; so do a line longer than ``max_line_bytes``, a scan of more than ``max_beams`` beams
+(:class:`~dynslam.datasets.ReadLimits`), an ``angular_resolution`` that is not positive (for
+more than one beam) and a stamp that :func:`~dynslam.datasets.base.stamp_problem` refuses.
+A NaN or infinite *range* is not an error: it is an invalid return.
+
+Lines are read as bytes and the numbers of a scan are parsed by numpy straight from the line,
+so memory stays a few bytes a beam whatever the log holds.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import io
 import math
-import os
+import warnings
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
@@ -38,9 +45,10 @@ from typing import IO
 
 import numpy as np
 
-from dynslam.datasets.base import Dataset
+from dynslam.datasets.base import Dataset, ReadLimits, stamp_problem
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.outputs import commit, partial_path
 
 __all__ = ["CarmenDataset", "RobotLaser1Writer", "flaser_angle_step", "write_robotlaser1"]
 
@@ -62,6 +70,12 @@ _TIME_TAIL = ("timestamp", "hostname", "logger_timestamp")
 _ODOM_FIELDS = ("x", "y", "theta")
 # Fields holding a host name rather than a number.
 _TEXT_FIELDS = frozenset({"ipc_hostname", "hostname"})
+# The bytes of fields: all but ASCII whitespace, which separates them (as bytes.split() and
+# numpy's parser see it).
+_WORD = np.ones(256, dtype=bool)
+_WORD[list(b" \t\n\r\v\f")] = False
+# Longest field quoted in an error message; a damaged line can hold one field of megabytes.
+_SHOWN = 40
 
 #: Laser messages the reader understands.
 LASER_MESSAGES = ("FLASER", "ROBOTLASER1", "RAWLASER1", "RAWLASER2", "RAWLASER3", "RAWLASER4")
@@ -80,66 +94,113 @@ def flaser_angle_step(n: int) -> float:
     return math.pi / (n - 1) if n > 1 else 0.0
 
 
-class _Line:
-    """The fields of one log line, with parse helpers whose errors name the line and field."""
+def _shown(token: bytes) -> str:
+    """``token`` quoted for a message, cut short when long."""
+    text = token.decode("utf-8", errors="replace")
+    return repr(text if len(text) <= _SHOWN else text[: _SHOWN - 3] + "...")
 
-    def __init__(self, path: Path, number: int, tokens: list[str]) -> None:
+
+def _finite(token: bytes, name: str, error: Callable[[str], LogFormatError]) -> float:
+    """The finite number ``token`` of field ``name``; ``error`` makes the exception."""
+    try:
+        value = float(token)
+    except ValueError:
+        raise error(f"field '{name}': could not parse {_shown(token)}") from None
+    if not math.isfinite(value):
+        raise error(f"field '{name}': {_shown(token)} is not a finite number")
+    return value
+
+
+class _Line:
+    """One log line, its fields located by numpy (two integers a field, no object per field),
+    with parse helpers whose errors name the line and field."""
+
+    def __init__(self, path: Path, number: int, raw: bytes, name: str, limits: ReadLimits) -> None:
         self.path = path
         self.number = number
-        self.tokens = tokens
+        self.raw = raw
+        self.name = name
+        self.limits = limits
+        word = np.zeros(len(raw) + 2, dtype=bool)
+        word[1:-1] = _WORD[np.frombuffer(raw, dtype=np.uint8)]
+        # Offsets into raw where a field starts, then ends, alternately (a field is raw[start:end]).
+        edges = np.flatnonzero(word[1:] != word[:-1])
+        self.starts = edges[0::2]
+        self.ends = edges[1::2]
+
+    def __len__(self) -> int:
+        """Number of fields, the message name included."""
+        return int(self.starts.size)
+
+    def token(self, at: int) -> bytes:
+        """Field ``at`` (0 is the message name)."""
+        return self.raw[self.starts[at] : self.ends[at]]
 
     def error(self, message: str) -> LogFormatError:
-        return LogFormatError(self.path, self.number, f"{self.tokens[0]}: {message}")
+        return LogFormatError(self.path, self.number, f"{self.name}: {message}")
 
     def real(self, at: int, name: str) -> float:
         """The finite number in field ``at``."""
-        token = self.tokens[at]
-        try:
-            value = float(token)
-        except ValueError:
-            raise self.error(f"field '{name}': could not parse {token!r}") from None
-        if not math.isfinite(value):
-            raise self.error(f"field '{name}': {token!r} is not a finite number")
+        return _finite(self.token(at), name, self.error)
+
+    def stamp(self, at: int, name: str) -> float:
+        """The scan time in field ``at``: a finite number that :func:`stamp_problem` accepts."""
+        value = self.real(at, name)
+        problem = stamp_problem(value)
+        if problem is not None:
+            raise self.error(f"field '{name}': {problem}")
         return value
 
     def count(self, at: int, name: str) -> int:
-        """The non-negative integer in field ``at``."""
-        if at >= len(self.tokens):
+        """The non-negative integer in field ``at``, at most ``max_beams``."""
+        if at >= len(self):
             raise self.error(f"line ends before field '{name}'")
-        token = self.tokens[at]
+        token = self.token(at)
         try:
             value = int(token)
         except ValueError:
-            raise self.error(f"field '{name}': could not parse {token!r} as a count") from None
+            raise self.error(f"field '{name}': could not parse {_shown(token)} as a count") from None
         if value < 0:
             raise self.error(f"field '{name}': negative count {value}")
+        if value > self.limits.max_beams:
+            raise self.error(
+                f"field '{name}': {value} is more than max_beams = {self.limits.max_beams} "
+                "(--max-beams raises the limit)"
+            )
         return value
 
-    def ranges(self, at: int, n: int, name: str) -> np.ndarray:
-        """``n`` numbers from field ``at`` on; NaN and infinity are allowed (invalid returns)."""
-        available = len(self.tokens) - at
-        if available < n:
-            raise self.error(f"expected {n} {name}, found {max(available, 0)}")
-        tokens = self.tokens[at : at + n]
-        try:
-            return np.array(tokens, dtype=np.float64)
-        except ValueError:
-            pass
-        # Slow path, taken only to name the culprit.
+    def values(self, at: int, n: int, name: str) -> np.ndarray:
+        """The ``n`` numbers of fields ``at`` .. ``at + n - 1`` (the caller checked they exist);
+        NaN and infinity are allowed (invalid returns)."""
+        if n == 0:
+            return np.zeros(0)
+        blob = self.raw[self.starts[at] : self.ends[at + n - 1]]
+        with warnings.catch_warnings():
+            # numpy < 2.3 warns instead of raising on a field it cannot parse.
+            warnings.simplefilter("error", DeprecationWarning)
+            try:
+                values = np.fromstring(blob, dtype=np.float64, sep=" ")
+            except (ValueError, DeprecationWarning):
+                values = None
+        if values is not None and values.size == n:
+            return values
+        # Field by field, to name the culprit; numpy's parser refuses a few spellings float()
+        # takes (digit separators), and those are read as float() reads them.
         values = np.empty(n)
-        for k, token in enumerate(tokens):
+        for k in range(n):
+            token = self.token(at + k)
             try:
                 values[k] = float(token)
             except ValueError:
-                raise self.error(f"field '{name}[{k}]': could not parse {token!r}") from None
+                raise self.error(f"field '{name}[{k}]': could not parse {_shown(token)}") from None
         return values
 
-    def fields(self, at: int, names: Sequence[str]) -> dict[str, float]:
+    def fields(self, at: int, names: Sequence[str], after: str) -> dict[str, float]:
         """Named numeric fields from ``at`` on (host names skipped); they must end the line."""
-        found = len(self.tokens) - at
+        found = len(self) - at
         if found != len(names):
             raise self.error(
-                f"expected {len(names)} fields after the ranges ({' '.join(names)}), found {found}"
+                f"expected {len(names)} fields after the {after} ({' '.join(names)}), found {found}"
             )
         return {
             name: self.real(at + k, name)
@@ -154,19 +215,22 @@ class _Line:
 
 def _parse_flaser(line: _Line, range_max: float) -> Scan:
     n = line.count(1, "num_readings")
-    available = len(line.tokens) - 2
-    if n <= available < n + len(_FLASER_TAIL):
+    available = len(line) - 2
+    if available < n:
+        raise line.error(f"expected {n} ranges, found {available}")
+    if available < n + len(_FLASER_TAIL):
         # Count the fields first so that a wrong n is reported as such, not as an odd pose.
         raise line.error(
             f"expected {n} ranges and {len(_FLASER_TAIL)} more fields, found {available} fields"
         )
-    ranges = line.ranges(2, n, "ranges")
-    tail = line.fields(2 + n, _FLASER_TAIL)
+    tail = line.fields(2 + n, _FLASER_TAIL, "ranges")
+    stamp = line.stamp(2 + n + _FLASER_TAIL.index("ipc_timestamp"), "ipc_timestamp")
+    ranges = line.values(2, n, "ranges")
     return Scan.from_start_step(
         ranges,
         -math.pi / 2.0,
         flaser_angle_step(n),
-        stamp=tail["ipc_timestamp"],
+        stamp=stamp,
         range_max=range_max,
         pose=np.array([tail["x"], tail["y"], tail["theta"]]),
         odometry=np.array([tail["odom_x"], tail["odom_y"], tail["odom_theta"]]),
@@ -174,19 +238,64 @@ def _parse_flaser(line: _Line, range_max: float) -> Scan:
     )
 
 
+def _adds_up(line: _Line, ranges_at: int, n: int, tail: int) -> bool:
+    """Whether ``n`` ranges from field ``ranges_at``, the remission count k, k remissions and
+    ``tail`` more fields are the whole line (k written as CARMEN writes it)."""
+    count_at = ranges_at + n
+    return count_at < len(line) and line.token(count_at) == b"%d" % (len(line) - count_at - 1 - tail)
+
+
+def _fitting_readings(line: _Line, ranges_at: int, tail: int) -> int | None:
+    """The number of ranges with which the line adds up (:func:`_adds_up`), fewest remissions
+    first, or None; it names num_readings as the culprit when the declared one does not."""
+    most = len(line) - ranges_at - 1 - tail
+    fewest = max(most - line.limits.max_beams, 0)
+    return next((n for n in range(most, fewest - 1, -1) if _adds_up(line, ranges_at, n, tail)), None)
+
+
 def _parse_laser(line: _Line, with_poses: bool) -> Scan:
     """A ROBOTLASER1 (``with_poses``) or RAWLASER line."""
-    if len(line.tokens) <= len(_LASER_HEAD):
-        raise line.error(f"line ends before field '{_LASER_HEAD[len(line.tokens) - 1]}'")
+    if len(line) <= len(_LASER_HEAD):
+        raise line.error(f"line ends before field '{_LASER_HEAD[len(line) - 1]}'")
     head = {name: line.real(1 + k, name) for k, name in enumerate(_LASER_HEAD)}
     at = 1 + len(_LASER_HEAD)
     n = line.count(at, "num_readings")
-    ranges = line.ranges(at + 1, n, "ranges")
-    at += 1 + n
+    if n > 1 and not head["angular_resolution"] > 0:
+        raise line.error(
+            f"field 'angular_resolution': {head['angular_resolution']!r} is not positive "
+            "(beam i points at start_angle + i * angular_resolution)"
+        )
+    names = (_ROBOTLASER1_POSES if with_poses else ()) + _TIME_TAIL
+    ranges_at = at + 1
+    if not _adds_up(line, ranges_at, n, len(names)):
+        # Blame num_readings when another count makes the line add up: the errors below would
+        # name the remissions or the poses, which only moved.
+        fit = _fitting_readings(line, ranges_at, len(names))
+        if fit is not None:
+            raise line.error(
+                f"field 'num_readings': {n} does not match the values: the line holds {fit} ranges"
+            )
+    if len(line) - ranges_at < n:
+        raise line.error(f"expected {n} ranges, found {len(line) - ranges_at}")
+    at = ranges_at + n
+    if at < len(line):
+        try:
+            int(line.token(at))
+        except ValueError:
+            # What follows the ranges must be the remission count; a range there (or a pose
+            # field) means num_readings is not the number of ranges.
+            raise line.error(
+                f"field 'num_readings': {n} does not match the values: the field after {n} ranges "
+                f"is {_shown(line.token(at))}, not a remission count (num_remissions)"
+            ) from None
     n_remissions = line.count(at, "num_remissions")
-    line.ranges(at + 1, n_remissions, "remissions")
+    if len(line) - (at + 1) < n_remissions:
+        raise line.error(f"expected {n_remissions} remissions, found {len(line) - (at + 1)}")
     at += 1 + n_remissions
-    tail = line.fields(at, (_ROBOTLASER1_POSES if with_poses else ()) + _TIME_TAIL)
+    tail = line.fields(at, names, f"{n} ranges and {n_remissions} remissions")
+    stamp = line.stamp(at + names.index("timestamp"), "timestamp")
+    line.values(at - n_remissions, n_remissions, "remissions")
+    ranges = line.values(ranges_at, n, "ranges")
     pose = odometry = None
     if with_poses:
         pose = np.array([tail["laser_x"], tail["laser_y"], tail["laser_theta"]])
@@ -195,7 +304,7 @@ def _parse_laser(line: _Line, with_poses: bool) -> Scan:
         ranges,
         head["start_angle"],
         head["angular_resolution"],
-        stamp=tail["timestamp"],
+        stamp=stamp,
         range_max=head["maximum_range"],
         pose=pose,
         odometry=odometry,
@@ -203,10 +312,16 @@ def _parse_laser(line: _Line, with_poses: bool) -> Scan:
     )
 
 
-def _parse_odom(line: _Line) -> np.ndarray:
-    if len(line.tokens) <= len(_ODOM_FIELDS):
-        raise line.error(f"line ends before field '{_ODOM_FIELDS[len(line.tokens) - 1]}'")
-    return np.array([line.real(1 + k, name) for k, name in enumerate(_ODOM_FIELDS)])
+def _parse_odom(path: Path, number: int, raw: bytes) -> np.ndarray:
+    """x y theta of an ODOM line; the rest of the line is not looked at (so not split)."""
+    tokens = raw.split(None, len(_ODOM_FIELDS) + 1)
+
+    def error(message: str) -> LogFormatError:
+        return LogFormatError(path, number, f"ODOM: {message}")
+
+    if len(tokens) <= len(_ODOM_FIELDS):
+        raise error(f"line ends before field '{_ODOM_FIELDS[len(tokens) - 1]}'")
+    return np.array([_finite(tokens[1 + k], name, error) for k, name in enumerate(_ODOM_FIELDS)])
 
 
 _PARSERS: dict[str, Callable[[_Line, float], Scan]] = {
@@ -219,14 +334,11 @@ _PARSERS: dict[str, Callable[[_Line, float], Scan]] = {
 }
 
 
-def _open_text(path: Path) -> IO[str]:
-    """``path`` as text, decompressed if it starts with the gzip magic bytes."""
+def _open_binary(path: Path) -> gzip.GzipFile | io.BufferedReader:
+    """``path`` as bytes, decompressed if it starts with the gzip magic bytes."""
     with path.open("rb") as probe:
         compressed = probe.read(2) == _GZIP_MAGIC
-    # Host names are the only free text; replacing odd bytes keeps them from stopping a read.
-    if compressed:
-        return io.TextIOWrapper(gzip.open(path, "rb"), encoding="utf-8", errors="replace")
-    return path.open(encoding="utf-8", errors="replace")
+    return gzip.open(path, "rb") if compressed else path.open("rb")
 
 
 class CarmenDataset(Dataset):
@@ -252,14 +364,16 @@ class CarmenDataset(Dataset):
         range_max: float = 80.0,
         messages: Sequence[str] = ("FLASER", "ROBOTLASER1"),
         use_poses: bool = True,
+        limits: ReadLimits | None = None,
     ) -> None:
         """Read the log at ``path``.
 
         ``range_max`` is the sensor maximum for FLASER scans: a range at or above it is no
         return (80 m suits the SICK logs, which write 81.83 or 81.91 for no return).
         ``messages`` selects the laser messages to yield, from :data:`LASER_MESSAGES`.
+        ``limits`` bounds the beams of a scan and the length of a line (:class:`ReadLimits`).
         """
-        super().__init__(path, use_poses=use_poses)
+        super().__init__(path, use_poses=use_poses, limits=limits)
         unknown = sorted(set(messages) - set(LASER_MESSAGES))
         if unknown:
             raise DynslamError(
@@ -270,22 +384,35 @@ class CarmenDataset(Dataset):
 
     def _read(self) -> Iterator[Scan]:
         latest_odometry: np.ndarray | None = None
+        wanted = {name.encode(): name for name in self.messages}
+        limit = self.limits.max_line_bytes
         number = 0
-        with _open_text(self.path) as text:
+        with _open_binary(self.path) as stream:
             try:
-                for number, raw in enumerate(text, start=1):
-                    tokens = raw.split()
-                    if not tokens:
+                # readline's bound keeps a line without an end (binary garbage, a decompression
+                # bomb) from being read whole.
+                while raw := stream.readline(limit + 1):
+                    number += 1
+                    if len(raw) > limit and raw[limit:] != b"\n":
+                        raise LogFormatError(
+                            self.path,
+                            number,
+                            f"line longer than max_line_bytes = {limit} bytes "
+                            "(--max-line-bytes raises the limit)",
+                        )
+                    first = raw.split(None, 1)
+                    if not first:
                         continue
-                    name = tokens[0]
-                    if name == "ODOM":
-                        latest_odometry = _parse_odom(_Line(self.path, number, tokens))
+                    if first[0] == b"ODOM":
+                        latest_odometry = _parse_odom(self.path, number, raw)
                         self.stats.odometry += 1
                         continue
-                    if name not in self.messages:
+                    name = wanted.get(first[0])
+                    if name is None:
                         self.stats.skipped_lines += 1
                         continue
-                    scan = _PARSERS[name](_Line(self.path, number, tokens), self.range_max)
+                    line = _Line(self.path, number, raw, name, self.limits)
+                    scan = _PARSERS[name](line, self.range_max)
                     if scan.odometry is None and latest_odometry is not None:
                         scan.odometry = latest_odometry.copy()
                     yield scan
@@ -391,9 +518,12 @@ class RobotLaser1Writer:
     """A CARMEN log of ``ROBOTLASER1`` lines written one scan at a time (see
     :func:`write_robotlaser1` for the fields); gzip if ``path`` ends in ``.gz``.
 
-    The lines go to ``path`` + ``.partial``, renamed to ``path`` by :meth:`close`. Used as a
-    context manager, an exception inside the block removes the partial file instead. A scan
-    :meth:`write` refuses (:class:`DynslamError`) leaves the file as it was.
+    The lines go to ``path`` + ``.partial`` (:func:`dynslam.outputs.partial_path`), synced and
+    renamed to ``path`` by :meth:`close` (:func:`dynslam.outputs.commit`), so that the previous
+    file stays until the new one is complete; a failed :meth:`close` leaves the partial file
+    for the caller to keep or :meth:`abort`. Used as a context manager, an exception inside the
+    block or from the closing removes the partial file instead. A scan :meth:`write` refuses
+    (:class:`DynslamError`) leaves the file as it was; writing errors are :class:`OSError`.
     """
 
     def __init__(self, path: str | Path, hostname: str = "dynslam") -> None:
@@ -403,7 +533,7 @@ class RobotLaser1Writer:
         self.hostname = hostname
         #: Scans written so far.
         self.written = 0
-        self.partial = self.path.with_name(self.path.name + ".partial")
+        self.partial = partial_path(self.path)
         raw = self.partial.open("wb")
         try:
             self._out = _text_output(raw, self.path)
@@ -426,28 +556,39 @@ class RobotLaser1Writer:
         self._out.write(_robotlaser1_line(scan, self.hostname))
         self.written += 1
 
+    def flush(self) -> None:
+        """Hand what is written to the operating system (all but a gzip file's trailer), so that
+        a full disk shows now rather than at :meth:`close`."""
+        self._out.flush()
+
     def close(self) -> None:
         """Finish the file and give it its name."""
         if self._raw.closed:
             return
-        self._out.close()
-        self._raw.close()
-        os.replace(self.partial, self.path)
+        try:
+            self._out.close()
+        finally:
+            self._raw.close()
+        commit(self.path)
 
     def abort(self) -> None:
-        """Close and remove the partial file."""
-        if not self._raw.closed:
-            try:
-                self._out.close()
-            finally:
-                self._raw.close()
+        """Close and remove the partial file; the previous file at ``path`` stays."""
+        # Closing flushes, which fails again on a full disk; the file goes all the same.
+        with contextlib.suppress(OSError):
+            self._out.close()
+        with contextlib.suppress(OSError):
+            self._raw.close()
         self.partial.unlink(missing_ok=True)
 
     def __enter__(self) -> RobotLaser1Writer:
         return self
 
     def __exit__(self, kind: object, error: object, trace: object) -> None:
-        if kind is None:
-            self.close()
-        else:
+        if kind is not None:
             self.abort()
+            return
+        try:
+            self.close()
+        except BaseException:
+            self.abort()
+            raise

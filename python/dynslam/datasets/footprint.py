@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynslam.config_io import read_text
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError
 
@@ -52,9 +53,7 @@ class Footprint:
         path = Path(text)
         if text.endswith(".toml") or path.is_file():
             try:
-                data = tomllib.loads(path.read_text(encoding="utf-8"))
-            except OSError as e:
-                raise DynslamError(f"{path}: cannot read footprint: {e.strerror}") from e
+                data = tomllib.loads(read_text(path, "footprint"))
             except tomllib.TOMLDecodeError as e:
                 raise DynslamError(f"{path}: {e}") from e
             table = data.get("footprint", data)

@@ -24,18 +24,35 @@ Everything round-trips bit for bit (``index`` is renumbered 0, 1, 2, ... as for 
 
 from __future__ import annotations
 
+import math
 import os
+import struct
 import zipfile
+import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
-from dynslam.datasets.base import Dataset
+from dynslam.datasets.base import MAX_STAMP, Dataset, stamp_problem
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
 
 __all__ = ["FORMAT_TAG", "RecordingDataset", "write_recording"]
+
+# What a damaged archive raises from zipfile, zlib and numpy's .npy header parser (ValueError:
+# a header that is not a dict; NotImplementedError: an unknown compression method; RuntimeError:
+# an encrypted member; MemoryError: a size beyond the machine).
+_ARCHIVE_ERRORS = (
+    OSError, EOFError, zipfile.BadZipFile, zlib.error, ValueError, NotImplementedError,
+    RuntimeError, struct.error, MemoryError, OverflowError,
+)  # fmt: skip
+
+# The keys of the layout (module docstring); others are not read.
+_KEYS = frozenset({
+    "format", "offsets", "ranges", "angles", "stamps", "range_min", "range_max", "poses",
+    "has_pose", "odometry", "has_odometry", "origins",
+})  # fmt: skip
 
 #: Value of the ``format`` key; the number changes with any incompatible change of the layout.
 FORMAT_TAG = "dynslam-recording/1"
@@ -46,8 +63,10 @@ def write_recording(path: str | Path, scans: Iterable[Scan]) -> int:
 
     ``path`` should end in ``.npz`` (numpy appends it otherwise). The scans are gathered in
     memory, since an ``.npz`` is written in one go; the file appears only once complete.
-    Origins are stored when any scan has one (they must not contain NUL characters).
-    Returns the number of scans written.
+    Origins are stored when any scan has one (they must not contain NUL characters). A stamp
+    the reader would refuse (:func:`~dynslam.datasets.base.stamp_problem`) raises
+    :class:`DynslamError` naming the scan, and nothing is written. Returns the number of scans
+    written.
     """
     path = Path(path)
     ranges: list[np.ndarray] = []
@@ -62,6 +81,9 @@ def write_recording(path: str | Path, scans: Iterable[Scan]) -> int:
     origins: list[str] = []
     zero = np.zeros(3)
     for scan in scans:
+        problem = stamp_problem(scan.stamp)
+        if problem is not None:
+            raise DynslamError(f"{scan.origin or f'scan {len(stamps)}'}: {problem}; {path} not written")
         ranges.append(scan.ranges)
         angles.append(scan.angles)
         stamps.append(scan.stamp)
@@ -106,8 +128,12 @@ class RecordingDataset(Dataset):
     """A recording written by :func:`write_recording`.
 
     The whole file is loaded and checked when iteration starts; a missing key, a wrong format
-    tag or inconsistent shapes raise :class:`~dynslam.errors.LogFormatError` naming the file and
-    the key. Each scan's ``origin`` is the stored one, else ``path[i]``.
+    tag, inconsistent shapes, a scan of more than ``limits.max_beams`` beams or a stamp that
+    :func:`~dynslam.datasets.base.stamp_problem` refuses raise
+    :class:`~dynslam.errors.LogFormatError` naming the file and the key. Every array's size is
+    checked from its header before it is read, so a damaged header cannot make the reader take
+    more memory than the archive's data. Keys beyond the layout are not read. Each scan's
+    ``origin`` is the stored one, else ``path[i]``.
     """
 
     def _read(self) -> Iterator[Scan]:
@@ -128,45 +154,64 @@ class RecordingDataset(Dataset):
                 origin=origin or f"{self.path}[{i}]",
             )
 
+    def _fail(self, key: str, message: str) -> LogFormatError:
+        return LogFormatError(self.path, None, f"key '{key}': {message}")
+
     def _load(self) -> dict[str, np.ndarray]:
         # np.load would take a .npy or a pickle too; a recording is always a zip archive.
         if not zipfile.is_zipfile(self.path):
             raise LogFormatError(self.path, None, "not a dynslam recording (not an .npz archive)")
-        data: dict[str, np.ndarray] = {}
         try:
-            with np.load(self.path, allow_pickle=False) as npz:
-                for key in npz.files:
-                    try:
-                        data[key] = npz[key]
-                    except ValueError as err:
-                        # Raised for object arrays, which would need unpickling.
-                        raise LogFormatError(self.path, None, f"key '{key}': {err}") from err
-        except (OSError, EOFError, zipfile.BadZipFile) as err:
+            with zipfile.ZipFile(self.path) as archive:
+                return self._load_archive(archive)
+        except LogFormatError:
+            raise
+        except _ARCHIVE_ERRORS as err:
             raise LogFormatError(self.path, None, f"damaged recording: {err}") from err
-        self._check(data)
-        return data
 
-    def _check(self, data: dict[str, np.ndarray]) -> None:
-        def fail(key: str, message: str) -> LogFormatError:
-            return LogFormatError(self.path, None, f"key '{key}': {message}")
+    def _load_archive(self, archive: zipfile.ZipFile) -> dict[str, np.ndarray]:
+        members = {
+            info.filename[: -len(".npy")]: info
+            for info in archive.infolist()
+            if info.filename[: -len(".npy")] in _KEYS and info.filename.endswith(".npy")
+        }
+        headers = {key: self._header(archive, key, info) for key, info in members.items()}
 
-        if "format" not in data:
-            raise fail("format", "missing (not a dynslam recording)")
-        tag = data["format"]
-        if tag.shape != () or tag.dtype.kind != "U" or str(tag) != FORMAT_TAG:
-            found = repr(str(tag)) if tag.shape == () else f"{tag.dtype} {tag.shape}"
-            raise fail("format", f"expected {FORMAT_TAG!r}, found {found}")
-        if "offsets" not in data:
-            raise fail("offsets", "missing")
-        offsets = data["offsets"]
-        if offsets.dtype.kind not in "iu" or offsets.ndim != 1 or offsets.size == 0:
-            raise fail("offsets", f"expected 1-D integers, found {offsets.dtype} {offsets.shape}")
-        if offsets[0] != 0 or np.any(np.diff(offsets) < 0):
-            raise fail("offsets", "must start at 0 and never decrease")
+        def kind_and_shape(key: str) -> tuple[np.dtype, tuple[int, ...]]:
+            if key not in headers:
+                raise self._fail(key, "missing" + (" (not a dynslam recording)" if key == "format" else ""))
+            return headers[key]
+
+        def load(key: str) -> np.ndarray:
+            with archive.open(members[key]) as stream:
+                return np.lib.format.read_array(stream, allow_pickle=False)
+
+        dtype, shape = kind_and_shape("format")
+        if dtype.kind != "U" or shape != ():
+            raise self._fail("format", f"expected {FORMAT_TAG!r}, found {dtype} {shape}")
+        tag = load("format")
+        if str(tag) != FORMAT_TAG:
+            raise self._fail("format", f"expected {FORMAT_TAG!r}, found {str(tag)!r}")
+        dtype, shape = kind_and_shape("offsets")
+        if dtype.kind not in "iu" or len(shape) != 1 or shape[0] == 0:
+            raise self._fail("offsets", f"expected 1-D integers, found {dtype} {shape}")
+        offsets = load("offsets")
+        if offsets[0] != 0 or np.any(offsets[1:] < offsets[:-1]) or offsets[-1] > np.iinfo(np.int64).max:
+            raise self._fail("offsets", "must start at 0 and never decrease")
+        offsets = offsets.astype(np.int64)
+        sizes = np.diff(offsets)
+        if sizes.size and sizes.max() > self.limits.max_beams:
+            i = int(np.argmax(sizes))
+            raise self._fail(
+                "offsets",
+                f"scan {i} has {int(sizes[i])} beams, more than max_beams = "
+                f"{self.limits.max_beams} (--max-beams raises the limit)",
+            )
         n = offsets.size - 1
+        m = int(offsets[-1])
         expected: dict[str, tuple[str, tuple[int, ...]]] = {
-            "ranges": ("f", (int(offsets[-1]),)),
-            "angles": ("f", (int(offsets[-1]),)),
+            "ranges": ("f", (m,)),
+            "angles": ("f", (m,)),
             "stamps": ("f", (n,)),
             "range_min": ("f", (n,)),
             "range_max": ("f", (n,)),
@@ -175,13 +220,43 @@ class RecordingDataset(Dataset):
             "odometry": ("f", (n, 3)),
             "has_odometry": ("b", (n,)),
         }
-        if "origins" in data:
+        if "origins" in headers:
             expected["origins"] = ("U", (n,))
+        # Every header before any data: a wrong shape must not cost the reading of the others.
         for key, (kind, shape) in expected.items():
-            if key not in data:
-                raise fail(key, "missing")
-            value = data[key]
-            if value.dtype.kind != kind or value.shape != shape:
-                raise fail(
-                    key, f"expected kind {kind!r} shape {shape}, found {value.dtype} {value.shape}"
-                )
+            if key not in headers:
+                raise self._fail(key, "missing")
+            dtype, found = headers[key]
+            if dtype.kind != kind or found != shape:
+                raise self._fail(key, f"expected kind {kind!r} shape {shape}, found {dtype} {found}")
+        data = {"format": tag, "offsets": offsets}
+        data.update({key: load(key) for key in expected})
+        stamps = data["stamps"]
+        bad = ~(np.abs(stamps) <= MAX_STAMP)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise self._fail("stamps", f"scan {i}: {stamp_problem(float(stamps[i]))}")
+        return data
+
+    def _header(
+        self, archive: zipfile.ZipFile, key: str, info: zipfile.ZipInfo
+    ) -> tuple[np.dtype, tuple[int, ...]]:
+        """The dtype and shape the ``.npy`` header of ``key`` declares, after checking that the
+        archive holds that many bytes for it."""
+        with archive.open(info) as stream:
+            version = np.lib.format.read_magic(stream)
+            if version == (1, 0):
+                shape, _fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+            elif version == (2, 0):
+                shape, _fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+            else:
+                raise self._fail(key, f"unsupported .npy version {version}")
+            header = stream.tell()
+        if dtype.hasobject:
+            raise self._fail(key, "holds Python objects (a recording has none)")
+        declared = math.prod(shape) * dtype.itemsize
+        if declared > info.file_size - header:
+            raise self._fail(
+                key, f"its header declares {declared} bytes, the archive holds {info.file_size - header}"
+            )
+        return dtype, tuple(shape)

@@ -14,6 +14,7 @@ import zipfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
@@ -22,7 +23,7 @@ from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, get_typestore
 
-from dynslam.datasets.base import Dataset
+from dynslam.datasets.base import Dataset, ReadLimits
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
 
@@ -168,15 +169,17 @@ class RosbagDataset(Dataset):
         odom_topic: str = "/odom",
         base_to_laser: Sequence[float] | None = None,
         use_poses: bool = True,
+        limits: ReadLimits | None = None,
     ) -> None:
         """Read the bag at ``path``.
 
         ``topic`` picks the LaserScan topic; None takes the only one (an error lists them if
         there are several). ``odom_topic`` is where odometry is looked for; a bag without it
         gives scans without poses. ``base_to_laser`` ([x, y, yaw] of the laser in the
-        odometry's child frame) replaces the lookup in TF.
+        odometry's child frame) replaces the lookup in TF. ``limits`` bounds the beams of a
+        scan (:class:`~dynslam.datasets.ReadLimits`).
         """
-        super().__init__(path, use_poses=use_poses)
+        super().__init__(path, use_poses=use_poses, limits=limits)
         self.topic = topic
         self.odom_topic = odom_topic
         self.base_to_laser = (
@@ -241,8 +244,14 @@ class RosbagDataset(Dataset):
         parents = self._read_tf(bag) if odometry is not None and self.base_to_laser is None else {}
         mounts: dict[str, np.ndarray] = {}
         for k, (connection, bag_time, raw) in enumerate(bag.messages(connections=connections)):
-            msg = bag.deserialize(raw, connection.msgtype)
+            # A sensor_msgs/LaserScan (rosbags types it as object).
+            msg: Any = bag.deserialize(raw, connection.msgtype)
             stamp = _stamp(msg.header, bag_time)
+            if len(msg.ranges) > self.limits.max_beams:
+                raise self._fail(
+                    f"{topic}[{k}]: {len(msg.ranges)} beams, more than max_beams = "
+                    f"{self.limits.max_beams} (--max-beams raises the limit)"
+                )
             base = pose = None
             if odometry is not None:
                 times, poses, base_frame = odometry
