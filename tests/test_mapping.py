@@ -153,7 +153,7 @@ def test_excluded_beams_are_mover_beams() -> None:
     excluded = on_movers = 0
     for scan, truth in pairs:
         # With the detector's lag objects come after their scan: they are paired by its index.
-        mask = dynamic_mask(scan, scan.pose, [o for o in objects if o.scan_index == scan.index])
+        mask = dynamic_mask(scan, [o for o in objects if o.scan_index == scan.index])
         assert not np.any(mask & ~scan.valid)
         excluded += int(mask.sum())
         on_movers += int((mask & (truth.labels >= 0)).sum())

@@ -192,6 +192,9 @@ class DynamicObject:
     confirmed: bool
     #: Track velocity (m/s), once the track has one.
     velocity: tuple[float, float] | None
+    #: Indices into its scan's ranges of the beams whose returns lie in ``bbox`` (int64): the
+    #: returns a map leaves out.
+    beams: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def speed(self) -> float | None:
@@ -223,6 +226,7 @@ def _objects(raw: list[dict[str, Any]]) -> list[DynamicObject]:
             points=o["points"], bbox=tuple(o["bbox"]), center=tuple(o["center"]),
             stamp=o["stamp"], scan_index=o["scan"], track=o["track"],
             confirmed=o["confirmed"], velocity=None if o["velocity"] is None else tuple(o["velocity"]),
+            beams=o["beams"],
         )
         for o in raw
     ]

@@ -7,9 +7,8 @@ passed to the grid as ``exclude``: their end cells get no "occupied" evidence, b
 cross are still cleared, so a person walking through a corridor leaves free space behind instead
 of a trail of ghost obstacles.
 
-A beam belongs to an object when its global end point lies inside the object's bounding box
-inflated by :data:`BBOX_MARGIN` (the detector reports an object's points and box, not its beam
-indices).
+The detector reports each object's beams (those whose returns lie in its box), so the mask needs
+no geometry here.
 """
 
 from __future__ import annotations
@@ -27,11 +26,7 @@ from dynslam.datasets import Scan
 from dynslam.detection import Detector, DetectorConfig, DynamicObject
 from dynslam.errors import DynslamError
 
-__all__ = ["BBOX_MARGIN", "MapStats", "build_map", "dynamic_mask"]
-
-#: Metres by which an object's bounding box is inflated to claim beams.
-BBOX_MARGIN = 0.05
-
+__all__ = ["MapStats", "build_map", "dynamic_mask"]
 
 @dataclass
 class MapStats:
@@ -51,29 +46,17 @@ class MapStats:
         return asdict(self)
 
 
-def dynamic_mask(
-    scan: Scan, pose: np.ndarray, objects: Sequence[DynamicObject], margin: float = BBOX_MARGIN
-) -> np.ndarray:
-    """Boolean mask over ``scan``'s beams: True for valid beams whose end point, seen from laser
-    ``pose``, lies in the bounding box (inflated by ``margin`` metres) of one of ``objects``."""
+def dynamic_mask(scan: Scan, objects: Sequence[DynamicObject]) -> np.ndarray:
+    """Boolean mask over ``scan``'s beams: True for the beams of ``objects`` (detected in it)."""
     mask = np.zeros(len(scan), dtype=bool)
-    if not objects:
-        return mask
-    valid = np.flatnonzero(scan.valid)
-    if valid.size == 0:
-        return mask
-    points = scan.points_global(pose)  # one row per valid beam, in beam order
-    hit = np.zeros(valid.size, dtype=bool)
     for obj in objects:
-        xmin, ymin, xmax, ymax = obj.bbox
-        hit |= (
-            (points[:, 0] >= xmin - margin)
-            & (points[:, 0] <= xmax + margin)
-            & (points[:, 1] >= ymin - margin)
-            & (points[:, 1] <= ymax + margin)
-        )
-    mask[valid[hit]] = True
-    return mask
+        if obj.beams.size and (obj.beams.min() < 0 or obj.beams.max() >= len(scan)):
+            raise DynslamError(
+                f"{scan.origin or 'scan'}: an object of scan {obj.scan_index} has beams beyond the "
+                f"{len(scan)} of scan {scan.index}"
+            )
+        mask[obj.beams] = True
+    return mask & scan.valid
 
 
 def _paired(scans: list[Scan], poses: Iterable[np.ndarray] | np.ndarray) -> list[tuple[object, Scan]]:
@@ -108,7 +91,7 @@ def _dynamic_masks(
             stats.objects += len(objects)
         for index in {o.scan_index for o in objects}:
             k = where[index]
-            masks[k] |= dynamic_mask(scans[k], poses[k], [o for o in objects if o.scan_index == index])
+            masks[k] |= dynamic_mask(scans[k], [o for o in objects if o.scan_index == index])
 
     order = range(len(scans) - 1, -1, -1) if reverse else range(len(scans))
     last = scans[-1].stamp if scans else 0.0

@@ -71,7 +71,7 @@ class Perception:
             raise DynslamError(f"{scan.origin or 'scan'}: no SLAM and no pose given")
         pose = np.asarray(pose, dtype=np.float64)
         objects = self.detector.update(scan, pose)
-        dynamic = dynamic_mask(scan, pose, objects)
+        dynamic = dynamic_mask(scan, objects)
         dynamic[self.detector.moving_beams()] = True
         # No-return beams carve no free space: a dropped return in front of a wall would clear
         # the cells behind it, and the frontiers there could never be reached.

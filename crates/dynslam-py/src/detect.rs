@@ -61,8 +61,7 @@ impl PyDetector {
     /// Beams of the last scan with evidence of motion (returns where earlier scans saw free
     /// space), before clustering; for maps.
     fn moving_beams<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<i64>> {
-        let beams: Vec<i64> = self.inner.moving_beams().iter().map(|&b| b as i64).collect();
-        numpy::IntoPyArray::into_pyarray(beams, py)
+        beams_array(py, self.inner.moving_beams())
     }
 
     /// The live tracks as dicts: id, confirmed, velocity_known, position, velocity, speed,
@@ -117,6 +116,7 @@ fn objects_list<'py>(py: Python<'py>, objects: &[DynamicObject]) -> PyResult<Vec
             d.set_item("scan", o.scan_index)?;
             d.set_item("stamp", o.stamp)?;
             d.set_item("points", convert::points_array(py, &o.points))?;
+            d.set_item("beams", beams_array(py, &o.beams))?;
             d.set_item("bbox", [o.bbox.min.x, o.bbox.min.y, o.bbox.max.x, o.bbox.max.y])?;
             d.set_item("center", [o.center.x, o.center.y])?;
             d.set_item("track", o.track)?;
@@ -125,4 +125,10 @@ fn objects_list<'py>(py: Python<'py>, objects: &[DynamicObject]) -> PyResult<Vec
             Ok(d)
         })
         .collect()
+}
+
+/// Beam indices as the int64 array numpy indexing takes.
+fn beams_array<'py>(py: Python<'py>, beams: &[usize]) -> Bound<'py, numpy::PyArray1<i64>> {
+    let beams: Vec<i64> = beams.iter().map(|&b| b as i64).collect();
+    numpy::IntoPyArray::into_pyarray(beams, py)
 }

@@ -141,8 +141,9 @@ class Detector:
         range_max: float,
         pose: list[float],
     ) -> list[dict[str, Any]]:
-        """Objects: scan, stamp, points (k, 2), bbox, center, track, confirmed, velocity; with a
-        ``lag`` in the config, those of the scans ``lag`` seconds back."""
+        """Objects: scan, stamp, points (k, 2), beams (int64 indices into ``ranges``), bbox,
+        center, track, confirmed, velocity; with a ``lag`` in the config, those of the scans
+        ``lag`` seconds back."""
     def finish(self) -> list[dict[str, Any]]:
         """The objects still waiting for later scans (``lag``); call after the last scan."""
     def moving_beams(self) -> npt.NDArray[np.int64]:

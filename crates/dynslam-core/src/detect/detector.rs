@@ -294,6 +294,9 @@ pub struct DynamicObject {
     pub stamp: f64,
     /// The object's points in the global frame.
     pub points: Vec<Point2<f64>>,
+    /// Indices into its scan's ranges of the beams whose returns lie in `bbox`: the returns a
+    /// map must not mark occupied (the object's own and any others of the body in its box).
+    pub beams: Vec<usize>,
     /// Their x/y bounds.
     pub bbox: Aabb,
     /// ((xmin+xmax)/2, (ymin+ymax)/2).
@@ -317,8 +320,23 @@ struct Frame {
     image: RangeImage,
 }
 
-/// A candidate object: its box and points.
-type Candidate = (Aabb, Vec<Point2<f64>>);
+impl Frame {
+    /// The beams whose returns lie in `bbox`, in beam order.
+    fn beams_in(&self, bbox: &Aabb) -> Vec<usize> {
+        self.points.iter().zip(&self.beams).filter(|(p, _)| bbox.contains(p)).map(|(_, &beam)| beam).collect()
+    }
+}
+
+/// An object found in a scan: its box and points, before beams and tracking.
+type Found = (Aabb, Vec<Point2<f64>>);
+
+/// A candidate object of a scan waiting to be decided and tracked.
+#[derive(Debug, Clone)]
+struct Candidate {
+    bbox: Aabb,
+    points: Vec<Point2<f64>>,
+    beams: Vec<usize>,
+}
 
 /// The candidate objects of a scan waiting for the scans after it (see [`DetectorConfig::lag`]).
 #[derive(Debug, Clone)]
@@ -396,6 +414,7 @@ impl Detector {
             Mode::Literal => (self.literal(&frame, &segments), Vec::new()),
             Mode::Default => self.improved(&frame),
         };
+        let found = found.into_iter().map(|(bbox, points)| Candidate { beams: frame.beams_in(&bbox), bbox, points }).collect();
         // Kept before the queue is released: the newest scan is among those that decide.
         self.remember(frame);
         self.last_stamp = Some(stamp);
@@ -426,7 +445,7 @@ impl Detector {
         while self.pending.front().is_some_and(|p| p.stamp <= until) {
             let Some(mut p) = self.pending.pop_front() else { break };
             let found = std::mem::take(&mut p.found);
-            p.found = found.into_iter().filter(|(_, pts)| !self.stayed(pts, p.stamp)).collect();
+            p.found = found.into_iter().filter(|c| !self.stayed(&c.points, p.stamp)).collect();
             out.extend(self.report(p)?);
         }
         Ok(out)
@@ -465,7 +484,7 @@ impl Detector {
 
     /// Tracks a decided scan's objects and reports them.
     fn report(&mut self, p: Pending) -> Result<Vec<DynamicObject>> {
-        let centers: Vec<Point2<f64>> = p.found.iter().map(|(b, _)| b.center()).collect();
+        let centers: Vec<Point2<f64>> = p.found.iter().map(|c| c.bbox.center()).collect();
         // The tracker is the last step that can refuse the scan; nothing changed before it.
         let ids = self.tracker.update(p.stamp, &centers)?;
         let travelled = |t: &crate::detect::tracking::Track| {
@@ -475,7 +494,7 @@ impl Detector {
             .into_iter()
             .zip(ids)
             .filter(|(_, id)| self.tracker.tracks().iter().find(|t| t.id() == *id).is_some_and(travelled))
-            .map(|((bbox, points), id)| {
+            .map(|(Candidate { bbox, points, beams }, id)| {
                 let track = self.tracker.tracks().iter().find(|t| t.id() == id);
                 DynamicObject {
                     scan_index: p.index,
@@ -483,6 +502,7 @@ impl Detector {
                     center: bbox.center(),
                     bbox,
                     points,
+                    beams,
                     track: Some(id.0),
                     confirmed: track.is_some_and(|t| t.confirmed()),
                     velocity: track.filter(|t| t.velocity_known()).map(|t| t.velocity()),
@@ -598,7 +618,7 @@ impl Detector {
     }
 
     /// The paper's Algorithm 1 with C, A = the two scans before B.
-    fn literal(&self, b: &Frame, b_segments: &[(Vec<usize>, Descriptor)]) -> Vec<Candidate> {
+    fn literal(&self, b: &Frame, b_segments: &[(Vec<usize>, Descriptor)]) -> Vec<Found> {
         let n = self.history.len();
         if n < 2 {
             return Vec::new();
@@ -641,7 +661,7 @@ impl Detector {
     }
 
     /// The improved method (see the module docs).
-    fn improved(&self, b: &Frame) -> (Vec<Candidate>, Vec<usize>) {
+    fn improved(&self, b: &Frame) -> (Vec<Found>, Vec<usize>) {
         let comparisons = self.comparisons(b.stamp);
         if comparisons.is_empty() {
             return (Vec::new(), Vec::new());
@@ -1013,6 +1033,11 @@ mod tests {
         let (seen_at_once, seen_lagged) = (walker(&at_once), walker(&lagged));
         assert!(seen_at_once.len() >= 60, "{seen_at_once:?}");
         assert_eq!(seen_lagged, seen_at_once, "the walker is kept in every scan, to the last ones");
+        // Its beams are the walker's own returns of its scan (the walker covers 95 + k +- 5).
+        for o in lagged.iter().filter(near_walker) {
+            let walker = 95 + o.scan_index;
+            assert!(!o.beams.is_empty() && o.beams.iter().all(|&b| b + 5 >= walker && b <= walker + 5), "{o:?}");
+        }
         // The lag only filters: every lagged object is one of the undelayed run's, same scan, same box.
         for o in &lagged {
             assert!(at_once.iter().any(|a| a.scan_index == o.scan_index && (a.center - o.center).norm() < 1e-12), "{o:?}");
@@ -1044,6 +1069,9 @@ mod tests {
                     objects.extend(d.finish().expect("finish"));
                 }
                 for o in objects {
+                    // Its own points lie in its box, so their beams are among its beams.
+                    prop_assert!(o.beams.len() >= o.points.len(), "{:?}", o);
+                    prop_assert!(o.beams.windows(2).all(|w| w[0] < w[1]) && o.beams.iter().all(|&b| b < ranges.len()));
                     prop_assert!(o.center.x.is_finite() && o.center.y.is_finite());
                     prop_assert!(o.points.iter().all(|p| p.x.is_finite() && p.y.is_finite()));
                     prop_assert!(o.velocity.is_none_or(|v| v.x.is_finite() && v.y.is_finite()));
