@@ -29,7 +29,7 @@ from dynslam.evaluation import Detection, in_frame_of, in_sensor_frame, load_tru
 
 def _slam_poses(log: Path) -> list:
     """SLAM's laser poses over the log, anchored at the log's first pose (as ``--poses slam``)."""
-    from dynslam.navigation import compose
+    from dynslam.geometry import compose
     from dynslam.slam import Slam
 
     slam = Slam()

@@ -46,7 +46,7 @@ from dynslam.datasets import open_dataset, read_person_labels
 from dynslam.evaluation import evaluate, load_detections
 from dynslam.mapping import build_map
 from dynslam.maps import read_ros_map
-from dynslam.navigation import compose
+from dynslam.geometry import compose
 from dynslam.persistence import PosedPoints, persistent_places, structure_cells, structure_coverage
 from dynslam.slam_eval import read_poses
 

@@ -13,7 +13,8 @@ from dynslam.cli import main
 from dynslam.closed_loop import ClosedLoopConfig, StaticTruth, run
 from dynslam.detection import DynamicObject
 from dynslam.errors import DynslamError
-from dynslam.navigation import NavigationConfig, Navigator, compose
+from dynslam.geometry import compose
+from dynslam.navigation import NavigationConfig, Navigator
 from dynslam.sim import load_simulator
 
 E2E_ROOM = Path(__file__).parent / "data" / "e2e-room.toml"

@@ -182,6 +182,7 @@ def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> No
             ch.sides["host"].config.loss = 1.0
             ch.sides["robot"].config.loss = 1.0
         notes["silence"] = time.monotonic()
+        notes["speed_at_silence"] = robot.speed()
         end = time.monotonic() + watchdog + 2.0
         while time.monotonic() < end and robot.speed() > 0:
             time.sleep(0.01)
@@ -196,9 +197,11 @@ def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> No
     last_heard = notes["last_heard"]
     # Frames already on the air when the radio went silent may still arrive (one airtime).
     assert notes["silence"] - 1.0 < last_heard < notes["silence"] + 0.5
+    # Moving when the radio fell silent (a frame still on the air may yet have been a stop: the
+    # planner stops for people now and then, so the speed after the last frame is not asked).
+    assert notes["speed_at_silence"] > 0, "it was moving when the radio fell silent"
     after = truth[truth[:, 0] > last_heard]
     speed = np.hypot(after[:, 4], after[:, 5])
-    assert speed[0] > 0, "it was moving when the radio fell silent"
     # Stopped at the first tick past the watchdog time, and stayed stopped to the end (the
     # final stop never arrived either).
     late = after[:, 0] > last_heard + watchdog
@@ -228,7 +231,7 @@ def test_a_live_run_records_its_scans_and_writes_its_map(key_file: Path, tmp_pat
     assert np.all(np.diff([sc.stamp for sc in scans]) > 0)
     assert {sc.ranges.size for sc in scans} == {720}  # the world's 0.5 degree beams, every one
     assert np.isfinite(scans[5].ranges[scans[5].valid]).all() and scans[5].valid.mean() > 0.9
-    assert [Path(f).name for f in s.map_files] == ["room.pgm", "room.yaml", "room.xml", "room.png"]
+    assert [Path(f).name for f in s.map_files] == ["room.pgm", "room.yaml", "room.png"]
     assert all(Path(f).stat().st_size > 0 for f in s.map_files)
     assert "resolution: 0.05" in (tmp_path / "maps" / "room.yaml").read_text()
     # The recording can be mapped again offline.

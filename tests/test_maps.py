@@ -368,31 +368,149 @@ def test_ros_map_reader_errors(tmp_path: Path) -> None:
         read_ros_map(yaml_with(good.replace("mode: trinary", "mode: fancy")))
     with pytest.raises(LogFormatError, match="image: .* does not exist"):
         read_ros_map(yaml_with(good.replace("m.pgm", "nope.pgm")))
-    with pytest.raises(LogFormatError, match="PGM .P5/P2. only"):
-        read_ros_map(yaml_with(good.replace("m.pgm", "m.png")))
-    # A truncated raster: the message names the file and the byte offsets.
+    # The image is read by Pillow: damaged or foreign files name the image.
     (tmp_path / "m.pgm").write_bytes(data[:-5])
-    truncated = r"m\.pgm: truncated PGM raster: 4x3 needs 12 bytes from byte offset \d+"
-    with pytest.raises(LogFormatError, match=truncated):
+    with pytest.raises(LogFormatError, match=r"m\.pgm: cannot read the map image: .*truncated"):
         read_ros_map(yaml)
     (tmp_path / "m.pgm").write_bytes(b"P5\n4 3\n")
-    no_maxval = r"m\.pgm: truncated PGM header: no maxval \(byte offset 7\)"
-    with pytest.raises(LogFormatError, match=no_maxval):
+    with pytest.raises(LogFormatError, match=r"m\.pgm: (cannot read the map image|not an image)"):
         read_ros_map(yaml)
-    (tmp_path / "m.pgm").write_bytes(b"P6\n4 3\n255\n" + bytes(36))
-    with pytest.raises(LogFormatError, match="not a PGM image"):
-        read_ros_map(yaml)
-    (tmp_path / "m.pgm").write_bytes(b"P5\n4 3\n65535\n" + bytes(24))
-    with pytest.raises(LogFormatError, match="PGM maxval: 65535 is not supported"):
+    (tmp_path / "m.pgm").write_bytes(b"GIF-but-not-really")
+    with pytest.raises(LogFormatError, match=r"m\.pgm: not an image Pillow reads"):
         read_ros_map(yaml)
     (tmp_path / "m.pgm").write_bytes(b"P2\n4 3\n255\n1 2 3\n")
-    with pytest.raises(LogFormatError, match="needs 12 samples"):
+    with pytest.raises(LogFormatError, match=r"m\.pgm: cannot read the map image"):
         read_ros_map(yaml)
+    # YAML errors keep the file and line.
+    with pytest.raises(LogFormatError, match=r"bad\.yaml:4: not valid YAML: while parsing a flow sequence \(from line 3\)"):
+        read_ros_map(yaml_with("image: m.pgm\nresolution: 0.1\norigin: [1, 2, 3\n"))
+    with pytest.raises(LogFormatError, match=r"bad\.yaml:4: field 'image' given twice"):
+        read_ros_map(yaml_with(good.replace("negate: 0", "image: m.pgm")))
+    with pytest.raises(LogFormatError, match=r"bad\.yaml:1: expected 'key: value' fields, got a sequence"):
+        read_ros_map(yaml_with("- image\n- m.pgm\n"))
+    with pytest.raises(LogFormatError, match=r"bad\.yaml: empty map file"):
+        read_ros_map(yaml_with("# nothing\n"))
+    with pytest.raises(LogFormatError, match=r"bad\.yaml:1: image: expected a file name, got \['m.pgm'\]"):
+        read_ros_map(yaml_with(good.replace("image: m.pgm", "image: [m.pgm]")))
+    with pytest.raises(LogFormatError, match=r"bad\.yaml:4: negate: expected a number, got True"):
+        read_ros_map(yaml_with(good.replace("negate: 0", "negate: true")))
     with pytest.raises(DynslamError, match="classes must be ROS occupancy"):
         write_ros_map(tmp_path / "x", MapArrays(np.full((2, 2), 120, dtype=np.int16), 0.1, (0, 0)))
     with pytest.raises(DynslamError, match="resolution"):
         write_ros_map(tmp_path / "x", MapArrays(m.classes, -1.0, (0, 0)))
 
+
+
+def _pillow_png(path: Path, pixels: np.ndarray, mode: str) -> None:
+    from PIL import Image
+
+    Image.fromarray(pixels, mode=mode).save(path)
+
+
+def test_ros_map_reader_takes_map_server_files_written_by_hand(tmp_path: Path) -> None:
+    """What map_server takes: PNG images, flow mappings, lists over several lines, comments."""
+    m = _small()
+    pgm, _ = write_ros_map(tmp_path / "m", m)
+    _, _, pix = _pgm_pixels(pgm)
+    _pillow_png(tmp_path / "t.png", pix, "L")
+    # A flow mapping over two lines, a plain `image: t.png`, a comment.
+    (tmp_path / "flow.yaml").write_text(
+        "# saved by hand\n{image: t.png, resolution: 0.1, origin: [-1.5, 2.0, 0.25],\n"
+        " negate: 0, occupied_thresh: 0.65, free_thresh: 0.196}\n"
+    )
+    back = read_ros_map(tmp_path / "flow.yaml")
+    np.testing.assert_array_equal(back.classes, m.classes)
+    assert back.resolution == 0.1 and back.origin == (-1.5, 2.0, 0.25)
+    # A flow list spread over lines, a document start, numbers PyYAML reads as text (1e-1).
+    (tmp_path / "multi.yaml").write_text(
+        "---\nimage: \"t.png\"  # the picture\nresolution: 1e-1\norigin: [-1.5,\n"
+        "         2.0,\n         0.25]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+        "mode: trinary\n"
+    )
+    back = read_ros_map(tmp_path / "multi.yaml")
+    np.testing.assert_array_equal(back.classes, m.classes)
+    assert back.resolution == 0.1 and back.origin == (-1.5, 2.0, 0.25)
+    # An RGB PNG: the grey is the mean of the channels, as map_server takes it.
+    rgb = np.repeat(pix[:, :, None], 3, axis=2)
+    _pillow_png(tmp_path / "rgb.png", rgb, "RGB")
+    text = (tmp_path / "multi.yaml").read_text()
+    (tmp_path / "rgb.yaml").write_text(text.replace('"t.png"', "rgb.png"))
+    np.testing.assert_array_equal(read_ros_map(tmp_path / "rgb.yaml").classes, m.classes)
+    # RGBA in scale mode: a transparent pixel is unknown.
+    alpha = np.full(pix.shape, 255, dtype=np.uint8)
+    alpha[0, 0] = 0  # image top-left: map cell (row 2, col 0), free in the map
+    rgba = np.dstack([rgb, alpha])
+    _pillow_png(tmp_path / "rgba.png", rgba, "RGBA")
+    (tmp_path / "rgba.yaml").write_text(
+        text.replace('"t.png"', "rgba.png").replace("mode: trinary", "mode: scale")
+    )
+    sc = read_ros_map(tmp_path / "rgba.yaml").classes
+    assert sc[2, 0] == -1
+    np.testing.assert_array_equal(np.delete(sc.ravel(), 8) == 100, np.delete(m.classes.ravel(), 8) == 100)
+    # A 16-bit PGM (maxval 65535) reads as its 8-bit picture.
+    wide = (pix.astype(np.uint16) * 257).astype(">u2")
+    (tmp_path / "wide.pgm").write_bytes(b"P5\n4 3\n65535\n" + wide.tobytes())
+    (tmp_path / "wide.yaml").write_text(text.replace('"t.png"', "wide.pgm"))
+    np.testing.assert_array_equal(read_ros_map(tmp_path / "wide.yaml").classes, m.classes)
+
+
+def test_written_maps_are_cropped_to_the_known_area(tmp_path: Path) -> None:
+    from dynslam.maps import crop_map, map_file_names, write_map_files
+
+    classes = np.full((40, 50), -1, dtype=np.int8)
+    classes[10:20, 22:30] = 0
+    classes[12, 25] = 100
+    yaw = 0.3
+    m = MapArrays(classes, 0.1, (1.0, -2.0, yaw))
+    files = write_map_files(tmp_path / "out" / "m", m, margin=0.2)
+    assert [f.name for f in files] == ["m.pgm", "m.yaml", "m.png"]  # no XML unless asked
+    assert files == map_file_names(tmp_path / "out" / "m")
+    back = read_ros_map(tmp_path / "out" / "m.yaml")
+    # 10 x 8 known cells plus 2 cells on every side.
+    assert back.classes.shape == (14, 12)
+    assert (back.classes != -1).sum() == (classes != -1).sum()
+    assert back.classes[2 + 2, 2 + 3] == 100
+    # Cell (0, 0) of the cut map is cell (8, 20) of the whole one: the origin moves by
+    # (20, 8) cells along the map's axes, turned by its yaw.
+    dx, dy = 20 * 0.1, 8 * 0.1
+    expected = (1.0 + np.cos(yaw) * dx - np.sin(yaw) * dy, -2.0 + np.sin(yaw) * dx + np.cos(yaw) * dy)
+    np.testing.assert_allclose(back.origin[:2], expected, atol=1e-9)
+    assert back.origin[2] == yaw
+    assert crop_map(m, margin=0.2).classes.shape == (14, 12)
+    # The margin stops at the map's edge; a map with nothing known is kept whole.
+    assert crop_map(m, margin=10.0).classes.shape == classes.shape
+    assert crop_map(MapArrays(np.full((3, 3), -1, dtype=np.int8), 0.1, (0, 0))).classes.shape == (3, 3)
+    # Uncropped on request.
+    write_map_files(tmp_path / "whole", m, crop=False)
+    assert read_ros_map(tmp_path / "whole.yaml").classes.shape == classes.shape
+
+
+def test_map_formats_and_the_gzipped_ieee1873(static_grid: _core.OccupancyGrid, tmp_path: Path) -> None:
+    import gzip
+
+    from dynslam.maps import parse_map_formats, write_map_files
+
+    assert parse_map_formats("ros,png,ieee1873") == ("ros", "png", "ieee1873")
+    with pytest.raises(DynslamError, match="map format 'tiff' is not one of ros, png, ieee1873"):
+        parse_map_formats("ros,tiff")
+    files = write_map_files(tmp_path / "m", static_grid, "ieee1873,ieee1873.gz,ros")
+    assert [f.name for f in files] == ["m.xml", "m.xml.gz", "m.pgm", "m.yaml"]
+    plain, packed = files[0].read_bytes(), files[1].read_bytes()
+    assert packed[:2] == b"\x1f\x8b" and gzip.decompress(packed) == plain
+    assert len(packed) * 5 < len(plain)
+    ros = read_ros_map(tmp_path / "m.yaml")
+    for xml in files[:2]:
+        ieee = read_ieee1873(xml)
+        # Cropped as the ROS map is, and at the same origin.
+        assert ieee.values.shape == ros.classes.shape
+        np.testing.assert_allclose(ieee.origin, ros.origin, atol=1e-9)
+        np.testing.assert_array_equal(ieee.classes(), ros.classes)
+    # The cut grid's probabilities are the grid's own, in the cut window.
+    whole = static_grid.probabilities()
+    assert whole.shape[0] >= ieee.values.shape[0] and whole.shape[1] >= ieee.values.shape[1]
+    (tmp_path / "bad.xml.gz").write_bytes(packed[: len(packed) // 2])
+    with pytest.raises(LogFormatError, match=r"bad\.xml\.gz: damaged gzip file"):
+        read_ieee1873(tmp_path / "bad.xml.gz")
 
 # --------------------------------------------------------------------------------------------
 # IEEE 1873-2015 XML

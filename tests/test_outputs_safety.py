@@ -195,9 +195,9 @@ def test_full_disk_keeps_the_previous_detections_and_poses(
 def test_full_disk_keeps_the_previous_map(log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], full_disk) -> None:
     prefix = tmp_path / "maps" / "m"
     assert run(capsys, "slam", str(log), "--out", str(tmp_path / "p.txt"), "--map", str(prefix), "--quiet")[0] == 0
-    xml = prefix.with_name("m.xml")
+    xml = prefix.with_name("m.png")
     before = xml.read_bytes()
-    full_disk("m.xml")
+    full_disk("m.png")
     status, err = run(capsys, "slam", str(log), "--out", str(tmp_path / "p.txt"), "--map", str(prefix), "--quiet")
     assert status == 2
     _assert_kept(xml, before, err)
@@ -268,7 +268,7 @@ def test_the_map_folder_is_made(log: Path, tmp_path: Path, capsys: pytest.Captur
     prefix = tmp_path / "new" / "deeper" / "m"
     status, err = run(capsys, "slam", str(log), "--out", str(tmp_path / "p.txt"), "--map", str(prefix), "--quiet")
     assert status == 0, err
-    assert sorted(p.name for p in prefix.parent.iterdir()) == ["m.pgm", "m.png", "m.xml", "m.yaml"]
+    assert sorted(p.name for p in prefix.parent.iterdir()) == ["m.pgm", "m.png", "m.yaml"]
 
 
 # --- the helpers ---------------------------------------------------------------------------------

@@ -63,7 +63,7 @@ def slam_runs(simdir: Path) -> dict[str, tuple[int, dict, Path]]:
         with contextlib.redirect_stdout(buf):
             status = main([
                 "slam", str(simdir / f"{name}.clf"), "--out", str(out / "poses.txt"),
-                "--no-log-poses", "--map", str(out / "map"), "--quiet",
+                "--no-log-poses", "--map", str(out / "map"), "--map-formats", "ros,png,ieee1873", "--quiet",
             ])
         runs[name] = (status, json.loads(buf.getvalue().strip().splitlines()[-1]), out)
     return runs

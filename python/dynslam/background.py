@@ -455,9 +455,9 @@ def label_stationary(
         candidates = [t for t in tracks if k - t.last_scan <= max_missed + 1]
         pairs = []
         for o_index, obj in enumerate(objects):
-            for t_index, track in enumerate(candidates):
-                distance = float(np.hypot(*(obj.centroid - track.last_centroid)))
-                if distance <= max(gate, max_speed * (scan.stamp - track.last_stamp)):
+            for t_index, candidate in enumerate(candidates):
+                distance = float(np.hypot(*(obj.centroid - candidate.last_centroid)))
+                if distance <= max(gate, max_speed * (scan.stamp - candidate.last_stamp)):
                     pairs.append((distance, o_index, t_index))
         pairs.sort()
         assigned: dict[int, _Track] = {}

@@ -4,14 +4,113 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, TextIO
 
 from dynslam.errors import DynslamError
 
-__all__ = ["main"]
+__all__ = ["EXIT_STATUS", "UsageError", "main"]
+
+#: The exit statuses of every command, as ``--help`` lists them.
+EXIT_STATUS = """\
+exit status:
+  0    done
+  1    done, but the result is below its own bar (eval-slam: no relation matched;
+       navigate: the goal was not reached; batch: a task failed, its row says why)
+  2    usage error (a wrong option or value: "dynslam: usage error: ...") or data error
+       (a file that cannot be read or written, a malformed log: "dynslam: error: ...")
+  130  interrupted (Ctrl-C)
+A closed standard output (dynslam ... | head) ends the command quietly with status 0."""
+
+
+class UsageError(DynslamError):
+    """A wrong option or option value (exit status 2, reported as a usage error)."""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Help that shows every option's default (as ``ArgumentDefaultsHelpFormatter`` does), except
+    where the help names it already, and not for flags and options without one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (
+            "%(default)" in text
+            or "default" in text.lower()
+            or default is None
+            or default is False
+            or default == argparse.SUPPRESS
+            or not (action.option_strings or action.nargs in ("?", "*"))
+        ):
+            return text
+        return text + " (default: %(default)s)"
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors say they are usage errors."""
+
+    def error(self, message: str) -> Any:  # argparse declares NoReturn
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: usage error: {message}\n(see '{self.prog} --help')\n")
+
+
+class _Stdout:
+    """``sys.stdout`` as a command sees it: notes when the reader of a pipe went away, so that
+    ``dynslam ... | head`` ends quietly while a broken socket stays an error."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+        self.broken = False
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self.broken = True
+            raise
+
+    def writelines(self, lines: Any) -> None:
+        for line in lines:
+            self.write(line)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self.broken = True
+            raise
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _is_stdout(path: object) -> bool:
+    """``--out -``: standard output."""
+    return path is not None and str(path) == "-"
+
+
+def _file_outputs(*paths: object) -> list[Any]:
+    """The outputs that are files (``-`` is standard output), for ``check_outputs``."""
+    return [p for p in paths if not _is_stdout(p)]
+
+
+def _log_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``--topic`` and ``--odom-topic`` as reader options; refused for a log that is not a bag."""
+    options: dict[str, Any] = {}
+    if getattr(args, "topic", None):
+        options["topic"] = args.topic
+    if getattr(args, "odom_topic", None):
+        options["odom_topic"] = args.odom_topic
+    log = Path(args.log)
+    is_bag = log.is_dir() or log.suffix.lower() in (".bag", ".db3", ".mcap", ".zip")
+    if options and log.exists() and not is_bag:
+        given = " and ".join(f"--{k.replace('_', '-')}" for k in options)
+        raise UsageError(f"{given}: only for ROS bags, and {args.log} is not one")
+    return options
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
@@ -51,9 +150,10 @@ def _cmd_detect(args: argparse.Namespace) -> int:
 
     poses_file = None if args.poses in ("log", "fixed", "slam") else Path(args.poses)
     check_outputs(
-        [args.out, args.poses_out],
+        _file_outputs(args.out, args.poses_out),
         [args.log, args.config, poses_file, args.footprint and Path(args.footprint)],
     )
+    log_options = _log_options(args)
     config = (
         DetectorConfig.from_toml(args.config)
         if args.config
@@ -63,12 +163,17 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         config.mode = "literal"
     footprint = _footprint(args)
     limits = _read_limits(args)
-    dataset = open_dataset(args.log, footprint=footprint, limits=limits)
+    dataset = open_dataset(args.log, footprint=footprint, limits=limits, **log_options)
     table = None
     slam_run = None
     if args.poses == "slam":
         slam_run = _slam_log(
-            args.log, use_poses=not args.no_log_poses, quiet=args.quiet, footprint=footprint, limits=limits
+            args.log,
+            use_poses=not args.no_log_poses,
+            quiet=args.quiet,
+            footprint=footprint,
+            limits=limits,
+            options=log_options,
         )
     elif poses_file is not None:
         from dynslam.slam_eval import read_poses
@@ -109,8 +214,16 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     run = detect_log(progress, config, on_objects=collect)
     if run.scans == 0:
         raise _no_scans(args.log, dataset.stats)
-    with replacing(args.out) as partial:
-        write_detections(partial, records)
+    if _is_stdout(args.out):
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as folder:
+            lines = Path(folder) / "detections.jsonl"
+            write_detections(lines, records)
+            sys.stdout.write(lines.read_text(encoding="utf-8"))
+    else:
+        with replacing(args.out) as partial:
+            write_detections(partial, records)
     stats = slam_run["stats"] if slam_run is not None else dataset.stats
     summary = {
         **run.summary(),
@@ -124,7 +237,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
 
         with replacing(args.poses_out) as partial:
             write_poses(partial, np.array([t for t, _ in used]), np.array([p for _, p in used]).reshape(-1, 3))
-    print(json.dumps(summary))
+    # With --out -, standard output holds the detections: the summary goes to stderr.
+    print(json.dumps(summary), file=sys.stderr if _is_stdout(args.out) else sys.stdout)
     return 0
 
 
@@ -151,7 +265,15 @@ def _footprint(args: argparse.Namespace):
 
 
 def _slam_log(
-    log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", footprint=None, limits=None
+    log: Path,
+    *,
+    use_poses: bool,
+    quiet: bool,
+    desc: str = "slam",
+    footprint=None,
+    limits=None,
+    options: dict[str, Any] | None = None,
+    config: dict[str, Any] | None = None,
 ) -> dict:
     """Runs SLAM over every scan of ``log`` (the reader drops a scan stamped at or before the one
     before it, with a warning; any scan SLAM refuses is an error naming it). Returns the SLAM
@@ -165,8 +287,9 @@ def _slam_log(
     from dynslam.datasets import open_dataset
     from dynslam.slam import Slam
 
-    dataset = open_dataset(log, use_poses=use_poses, footprint=footprint, limits=limits)
-    slam = Slam()
+    options = options or {}
+    dataset = open_dataset(log, use_poses=use_poses, footprint=footprint, limits=limits, **options)
+    slam = Slam(config)
     kept: list[int] = []
     first_stamp = last = None
     t0 = time.perf_counter()
@@ -189,13 +312,13 @@ def _slam_log(
     stamps, poses = slam.trajectory_arrays()
     # The first scan SLAM took carries the log's pose already unless the log's poses were ignored.
     first = slam.taken[0].pose if slam.taken else None
-    anchor = first if first is not None else _first_log_pose(log, limits)
+    anchor = first if first is not None else _first_log_pose(log, limits, options)
     if anchor is not None:
         # SLAM's frame starts at [0 0 0]; anchored at the log's first pose, detections, maps and
         # labels of one log share the log's frame.
-        from dynslam.navigation import compose
+        from dynslam.geometry import compose
 
-        poses = np.array([compose(anchor, p) for p in poses]).reshape(-1, 3)
+        poses = compose(anchor, np.asarray(poses).reshape(-1, 3))
     return {
         "slam": slam,
         "stats": dataset.stats,
@@ -207,40 +330,135 @@ def _slam_log(
     }
 
 
-def _first_log_pose(log: Path, limits=None) -> np.ndarray | None:
+def _first_log_pose(log: Path, limits=None, options: dict[str, Any] | None = None) -> Any:
     """The laser pose of the log's first scan, or None when the log has none."""
     import numpy as np
 
     from dynslam.datasets import open_dataset
 
-    for scan in open_dataset(log, limits=limits):
+    for scan in open_dataset(log, limits=limits, **(options or {})):
         return None if scan.pose is None else np.asarray(scan.pose, dtype=np.float64)
     return None
 
 
-def _cmd_slam(args: argparse.Namespace) -> int:
-    from dynslam.outputs import check_outputs, replacing
-    from dynslam.slam_eval import write_poses
+def _slam_config(path: Path | None) -> dict[str, Any] | None:
+    """The ``--config`` TOML of SLAM parameters (:func:`dynslam.slam.default_config`), checked
+    by building a pipeline from it before any work; errors name the file."""
+    if path is None:
+        return None
+    from dynslam.config_io import read_text, tomllib
+    from dynslam.slam import Slam
 
-    inputs = [args.log, args.footprint and Path(args.footprint)]
-    check_outputs([args.out], inputs)
+    try:
+        data = tomllib.loads(read_text(path, "SLAM config"))
+    except tomllib.TOMLDecodeError as error:
+        raise DynslamError(f"{path}: SLAM config: {error}") from None
+    try:
+        Slam(data)
+    except DynslamError as error:
+        raise DynslamError(f"{path}: {error}") from None
+    return data
+
+
+def _laser_offset_option(text: str) -> list[float]:
+    """``--laser-offset X,Y,YAW`` (metres, degrees)."""
+    import math
+
+    try:
+        x, y, yaw = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,YAW (m, m, degrees), got {text!r}") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
+    return [x, y, math.radians(yaw)]
+
+
+def _map_formats_option(text: str) -> tuple[str, ...]:
+    from dynslam.maps import parse_map_formats
+
+    try:
+        return parse_map_formats(text)
+    except DynslamError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _positive_option(text: str) -> float:
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _base_offset(args: argparse.Namespace, options: dict[str, Any], limits) -> Any:
+    """For ``--frame base``: the laser's pose in the base's frame, from ``--laser-offset`` or
+    the first scans of the log that give both (ROBOTLASER1, a bag's odometry and tf); raises
+    before the work when the log gives none."""
+    import itertools
+
+    import numpy as np
+
+    from dynslam.datasets import open_dataset
+    from dynslam.trajectories import laser_offset
+
+    if args.laser_offset is not None:
+        return np.asarray(args.laser_offset, dtype=np.float64)
+    scans = (s for s in open_dataset(args.log, limits=limits, **options) if s.pose is not None and s.odometry is not None)
+    try:
+        return laser_offset(itertools.islice(scans, 200))
+    except DynslamError as error:
+        raise DynslamError(f"{args.log}: --frame base: {error}; or give --laser-offset X,Y,YAW") from None
+
+
+def _cmd_slam(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from dynslam.outputs import check_outputs, replacing
+    from dynslam.trajectories import base_poses, laser_offset, write_trajectory
+
+    inputs = [args.log, args.footprint and Path(args.footprint), args.config]
+    to_stdout = _is_stdout(args.out)
+    check_outputs(_file_outputs(args.out), inputs)
     if args.map is not None:
         from dynslam.maps import map_file_names
 
         # The map writer makes the prefix's folder; the poses file's folder must exist.
-        check_outputs([args.out, *map_file_names(args.map)], inputs, make_folders=True)
+        check_outputs(
+            [*_file_outputs(args.out), *map_file_names(args.map, args.map_formats)], inputs, make_folders=True
+        )
+    if args.laser_offset is not None and args.frame != "base":
+        raise UsageError("--laser-offset: only with --frame base")
+    options = _log_options(args)
+    limits = _read_limits(args)
+    config = _slam_config(args.config)
+    offset = _base_offset(args, options, limits) if args.frame == "base" else None
     run = _slam_log(
         args.log,
         use_poses=not args.no_log_poses,
         quiet=args.quiet,
         footprint=_footprint(args),
-        limits=_read_limits(args),
+        limits=limits,
+        options=options,
+        config=config,
     )
     slam = run["slam"]
     stats = run["stats"]
-    with replacing(args.out) as partial:
-        write_poses(partial, run["stamps"], run["poses"])
-    summary = {
+    poses = run["poses"]
+    if offset is not None:
+        if args.laser_offset is None and any(s.odometry is not None for s in slam.taken):
+            # Every scan SLAM took checks that the offset stays the same.
+            offset = laser_offset(slam.taken)
+        poses = base_poses(poses, offset)
+    if to_stdout:
+        write_trajectory(sys.stdout, run["stamps"], poses, args.format)
+    else:
+        with replacing(args.out) as partial:
+            write_trajectory(partial, run["stamps"], poses, args.format)
+    summary: dict[str, Any] = {
         "scans": len(run["kept"]),
         "skipped": stats.backward_stamps,
         "duplicate_stamps": stats.duplicate_stamps,
@@ -249,20 +467,29 @@ def _cmd_slam(args: argparse.Namespace) -> int:
         "footprint_returns": stats.footprint_returns,
         "seconds": round(run["seconds"], 4),
         "realtime_factor": round(run["duration"] / run["seconds"], 3) if run["seconds"] > 0 else None,
+        "format": args.format,
+        "frame": args.frame,
     }
+    if offset is not None:
+        summary["laser_offset"] = [round(float(v), 6) for v in np.asarray(offset)]
     if args.map is not None:
         from dynslam.mapping import build_map
-        from dynslam.maps import write_map_files
+        from dynslam.maps import crop_map, write_map_files
 
-        # The scans SLAM kept, at their optimised poses: no second read of the log.
-        grid, map_stats = build_map(slam.taken, run["poses"], remove_dynamic=True)
-        files = write_map_files(args.map, grid)
+        # The scans SLAM kept, at their optimised laser poses: no second read of the log.
+        grid, map_stats = build_map(slam.taken, run["poses"], resolution=args.resolution, remove_dynamic=True)
+        files = write_map_files(args.map, grid, args.map_formats)
+        written = crop_map(grid).classes
         summary["map"] = {
             "files": [str(f) for f in files],
             "excluded_beams": map_stats.excluded_beams,
-            "shape": list(grid.shape),
+            "resolution": args.resolution,
+            # The files hold the known cells plus a margin (maps.crop_map), not the whole grid.
+            "shape": list(written.shape),
+            "unknown_share": round(float((written == -1).mean()), 4),
         }
-    print(json.dumps(summary))
+    # With --out -, standard output holds the trajectory: the summary goes to stderr.
+    print(json.dumps(summary), file=sys.stderr if to_stdout else sys.stdout)
     return 0
 
 
@@ -276,7 +503,8 @@ def _cmd_label(args: argparse.Namespace) -> int:
     check_outputs([target], [args.log])
     options = {"topic": args.topic} if args.topic else {}
     dataset = open_dataset(args.log, limits=_read_limits(args), **options)
-    summary = write_labels(dataset, target, margin=args.margin, min_beams=args.min_beams)
+    # write_labels takes a dataset as label_stationary does (its annotation says a path).
+    summary = write_labels(dataset, target, margin=args.margin, min_beams=args.min_beams)  # type: ignore[arg-type]
     print(json.dumps(summary.to_dict()) if args.json else summary.format_table())
     return 0
 
@@ -377,7 +605,35 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
     if rrd is not None:
         print(f"recording: {rrd}")
     print(f"picture:   {png}")
-    return 0
+    # navigate: a goal not reached is a result below its bar.
+    return 1 if mode == "goal" and not result.metrics.goal_reached else 0
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from dynslam.batch import load_spec, run_batch, write_table
+    from dynslam.outputs import check_outputs
+
+    tasks = load_spec(args.spec)
+    base = args.out.with_suffix("") if args.out.suffix in (".csv", ".parquet") else args.out
+    check_outputs([base.with_suffix(".csv"), base.with_suffix(".parquet")], [args.spec])
+    bar = tqdm(total=len(tasks), desc=f"batch {args.spec.name}", unit="task", disable=args.quiet or None)
+
+    def done(row: dict) -> None:
+        bar.update(1)
+        if row["error"] is not None:
+            bar.write(f"dynslam: warning: {row['command']} {row['input']}: {row['error']}")
+
+    try:
+        rows = run_batch(tasks, serial=args.serial, address=args.address, num_cpus=args.num_cpus, on_row=done)
+    finally:
+        bar.close()
+    files = write_table(rows, base)
+    failed = sum(row["error"] is not None for row in rows)
+    print(json.dumps({"tasks": len(rows), "failed": failed, "files": [str(f) for f in files]}))
+    # Every row is in the table either way; a failed task is a result below the batch's bar.
+    return 1 if failed else 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -390,15 +646,15 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
     try:
         x, y = (float(v) for v in args.goal.split(","))
     except ValueError:
-        raise DynslamError(f"--goal: expected X,Y in metres, got {args.goal!r}") from None
+        raise UsageError(f"--goal: expected X,Y in metres, got {args.goal!r}") from None
     return _closed_loop(args, "goal", (x, y))
 
 
 def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
-    p.add_argument("--scenario", default="demo-hall", help="built-in scenario or world file (default demo-hall)")
+    p.add_argument("--scenario", default="demo-hall", help="built-in scenario or world file")
     p.add_argument("--seed", type=int, default=0, help="seed of the people's paths and the noise")
     p.add_argument("--out", type=Path, default=Path("."), help="folder for the .rrd and summary.png")
-    p.add_argument("--max-time", type=float, default=max_time, help=f"simulated seconds at most (default {max_time:g})")
+    p.add_argument("--max-time", type=float, default=max_time, help="simulated seconds at most")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
     p.add_argument("--no-rerun", action="store_true", help="no .rrd recording")
     p.add_argument("--true-poses", action="store_true", help="the simulator's poses instead of SLAM")
@@ -411,6 +667,15 @@ def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _topic_arguments(p: argparse.ArgumentParser) -> None:
+    """``--topic`` and ``--odom-topic``: which topics of a ROS bag to read."""
+    p.add_argument("--topic", help="the LaserScan topic of a bag with several (default: the only one)")
+    p.add_argument(
+        "--odom-topic", metavar="TOPIC",
+        help="the nav_msgs/Odometry topic of a bag (default: /odom)",
+    )
+
+
 def _read_limit_arguments(p: argparse.ArgumentParser) -> None:
     """``--max-beams`` and ``--max-line-bytes``: the bounds that keep a damaged log from taking
     all memory (:class:`dynslam.datasets.ReadLimits`)."""
@@ -418,11 +683,11 @@ def _read_limit_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument(
         "--max-beams", type=int, default=DEFAULT_MAX_BEAMS, metavar="N",
-        help=f"refuse a scan of more than N beams (default {DEFAULT_MAX_BEAMS})",
+        help="refuse a scan of more than N beams",
     )
     p.add_argument(
         "--max-line-bytes", type=int, default=DEFAULT_MAX_LINE_BYTES, metavar="N",
-        help=f"refuse a CARMEN log line longer than N bytes (default {DEFAULT_MAX_LINE_BYTES})",
+        help="refuse a CARMEN log line longer than N bytes",
     )
 
 
@@ -430,19 +695,31 @@ def _parser() -> argparse.ArgumentParser:
     from dynslam import __version__
     from dynslam.sim import DEFAULT_MAX_SCANS, DEFAULT_SCENARIO
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="dynslam",
         description="Mapping among moving people: 2D lidar SLAM, dynamic-object detection, planning.",
+        epilog=EXIT_STATUS,
+        formatter_class=_Formatter,
     )
     parser.add_argument("--version", action="version", version=f"dynslam {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    class _Commands:
+        """``add_parser`` with the help formatter and the exit statuses on every command."""
+
+        @staticmethod
+        def add_parser(name: str, **kwargs: Any) -> argparse.ArgumentParser:
+            kwargs.setdefault("description", kwargs.get("help"))
+            return commands.add_parser(name, epilog=EXIT_STATUS, formatter_class=_Formatter, **kwargs)
+
+    sub = _Commands()
 
     p = sub.add_parser("sim", help="simulate a scenario: a CARMEN log and its ground truth")
     p.add_argument(
         "scenario",
         nargs="?",
         default=DEFAULT_SCENARIO,
-        help=f"built-in scenario name or a world file (.toml/.json); default {DEFAULT_SCENARIO}",
+        help="built-in scenario name or a world file (.toml/.json)",
     )
     p.add_argument("--out", type=Path, default=Path("dynslam-out"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="random seed (runs are reproducible)")
@@ -459,7 +736,7 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=DEFAULT_MAX_SCANS,
         metavar="N",
-        help=f"refuse a world of more than N scans (default {DEFAULT_MAX_SCANS}), which would fill the disk",
+        help="refuse a world of more than N scans, which would fill the disk",
     )
     p.add_argument("--list", action="store_true", help="list the built-in scenarios")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -485,7 +762,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--literal", action="store_true", help="the paper's method exactly")
     p.add_argument("--config", type=Path, help="detector parameters (TOML)")
-    p.add_argument("--out", type=Path, required=True, help="detections, JSON Lines")
+    p.add_argument(
+        "--out", type=Path, required=True,
+        help="detections, JSON Lines; '-' writes them to standard output (and the summary to stderr)",
+    )
+    _topic_arguments(p)
     p.add_argument(
         "--poses-out", type=Path, metavar="FILE",
         help="also write the laser pose each scan was detected at (stamp x y theta)",
@@ -496,14 +777,47 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("slam", help="2D SLAM over a log: poses, and optionally a map")
     p.add_argument("log", type=Path, help="CARMEN log, ROS bag or .npz recording")
-    p.add_argument("--out", type=Path, required=True, help="poses, one line a scan: stamp x y theta")
+    p.add_argument(
+        "--out", type=Path, required=True,
+        help="the trajectory, one line a scan (see --format); '-' writes it to standard output "
+        "(and the summary to stderr)",
+    )
+    p.add_argument(
+        "--format", choices=("poses", "tum", "kitti"), default="poses",
+        help="trajectory format: 'poses' (stamp x y theta), 'tum' (stamp x y z qx qy qz qw, as "
+        "evo_traj tum reads) or 'kitti' (the 3x4 pose matrix row by row, no stamps, as evo_traj "
+        "kitti reads)",
+    )
+    p.add_argument(
+        "--frame", choices=("laser", "base"), default="laser",
+        help="whose poses to write: the laser's, or the robot base's where the log gives the "
+        "laser's offset from it (ROBOTLASER1 robot poses, a bag's odometry and tf)",
+    )
+    p.add_argument(
+        "--laser-offset", type=_laser_offset_option, metavar="X,Y,YAW",
+        help="with --frame base: the laser's pose on the base (m, m, degrees) instead of the log's",
+    )
+    p.add_argument(
+        "--config", type=Path, metavar="FILE.toml",
+        help="SLAM parameters (TOML, names as in dynslam.slam.default_config())",
+    )
     p.add_argument(
         "--map",
         type=Path,
         metavar="PREFIX",
-        help="also build the map from the optimised poses, dynamic objects removed: "
-        "PREFIX.pgm + PREFIX.yaml (ROS), PREFIX.xml (IEEE 1873), PREFIX.png",
+        help="also build the map from the optimised poses, dynamic objects removed, cut to the "
+        "known area plus 0.5 m; files per --map-formats",
     )
+    p.add_argument(
+        "--map-formats", type=_map_formats_option, default="ros,png", metavar="LIST",
+        help="comma-separated: ros (PREFIX.pgm + PREFIX.yaml), png (PREFIX.png), ieee1873 "
+        "(PREFIX.xml, one element a cell: large), ieee1873.gz (PREFIX.xml.gz)",
+    )
+    p.add_argument(
+        "--resolution", type=_positive_option, default=0.05, metavar="M",
+        help="map cell size in metres",
+    )
+    _topic_arguments(p)
     p.add_argument(
         "--no-log-poses",
         action="store_true",
@@ -525,7 +839,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="truth file, or a folder for NAME.truth.json")
     p.add_argument("--margin", type=float, default=0.2, help="foreground: shorter than background by (m)")
     p.add_argument("--min-beams", type=int, default=3, help="fewest beams of a labelled object")
-    p.add_argument("--topic", help="LaserScan topic of a bag")
+    p.add_argument("--topic", help="the LaserScan topic of a bag with several")
     _read_limit_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_label)
@@ -551,6 +865,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the errors as JSON")
     p.set_defaults(func=_cmd_eval_slam)
 
+    p = sub.add_parser("batch", help="run many logs, scenarios and parameter settings as Ray tasks, into one table")
+    p.add_argument("spec", type=Path, help="batch spec (TOML): [[logs]], [[scenarios]], [grid]; see examples/batch.toml")
+    p.add_argument("--out", type=Path, default=Path("batch"), help="table path; .csv and .parquet are written")
+    p.add_argument("--serial", action="store_true", help="run the tasks one by one in this process (no Ray)")
+    p.add_argument("--address", default=None, help="a Ray cluster's address (default: $RAY_ADDRESS, else a local Ray)")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_batch)
+
     p = sub.add_parser(
         "demo",
         help="explore a simulated hall while people walk through it: demo.rrd, summary.png, a table",
@@ -559,7 +882,7 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("navigate", help="drive to a goal in a simulated scenario among walking people")
-    p.add_argument("--goal", default="8,-6", help="goal X,Y in metres, world frame (default 8,-6)")
+    p.add_argument("--goal", default="8,-6", help="goal X,Y in metres, world frame; exit status 1 if not reached")
     _closed_loop_arguments(p, 150.0)
     p.set_defaults(func=_cmd_navigate)
 
@@ -588,25 +911,62 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     print(f"dynslam: warning: {message}", file=sys.stderr)
 
 
+def _report(kind: str, message: str) -> None:
+    # The bag reader names its Python argument; on the command line it is --topic.
+    message = message.replace("choose one with topic=", "choose one with --topic")
+    print(f"dynslam: {kind}: {message}", file=sys.stderr)
+
+
+def _quiet_stdout() -> None:
+    """After the reader of standard output went away: send what is still buffered to
+    /dev/null, so that the interpreter's last flush does not report the broken pipe."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass  # not a real file (a test's capture): nothing is flushed at exit
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Runs the command line; returns the exit status."""
+    """Runs the command line; returns the exit status (:data:`EXIT_STATUS`)."""
     parser = _parser()
-    args = parser.parse_args(argv)
+    stdout = _Stdout(sys.stdout)
+    saved = sys.stdout
+    sys.stdout = stdout  # type: ignore[assignment]
+    command = "COMMAND"
     with warnings.catch_warnings():
         warnings.simplefilter("default")
         warnings.showwarning = _show_warning
         try:
-            return int(args.func(args))
+            args = parser.parse_args(argv)  # --help and --version write to stdout too
+            command = args.command
+            status = int(args.func(args))
+            stdout.flush()
+            return status
+        except BrokenPipeError as e:
+            if stdout.broken:
+                sys.stdout = saved
+                _quiet_stdout()
+                return 0
+            _report("error", f"{e.filename + ': ' if e.filename else ''}{e.strerror or e}")
+            return 2
+        except UsageError as e:
+            _report("usage error", f"{e} (see 'dynslam {command} --help')")
+            return 2
         except DynslamError as e:
-            print(f"dynslam: error: {e}", file=sys.stderr)
+            _report("error", str(e))
             return 2
         except OSError as e:
             where = f"{e.filename}: " if e.filename else ""
-            print(f"dynslam: error: {where}{e.strerror or e}", file=sys.stderr)
+            _report("error", f"{where}{e.strerror or e}")
             return 2
         except KeyboardInterrupt:
             print("dynslam: interrupted", file=sys.stderr)
             return 130
+        finally:
+            if sys.stdout is stdout:
+                sys.stdout = saved
 
 
 if __name__ == "__main__":

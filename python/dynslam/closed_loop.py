@@ -22,7 +22,8 @@ import numpy as np
 from dynslam import _core
 from dynslam.detection import DetectorConfig
 from dynslam.errors import DynslamError
-from dynslam.navigation import Navigator, NavigationConfig, compose
+from dynslam.geometry import compose, pose_tuple, rotate, to_body
+from dynslam.navigation import Navigator, NavigationConfig
 from dynslam.pipeline import Perception
 from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord, RunRecord
 from dynslam.sim import load_simulator, to_scan
@@ -177,7 +178,7 @@ class StaticTruth:
                     queue.append((nx, ny))
         return out
 
-    def shortest_path_length(self, start: Sequence[float], goal: Sequence[float]) -> float | None:
+    def shortest_path_length(self, start: Sequence[float] | np.ndarray, goal: Sequence[float]) -> float | None:
         """Length (m) of the shortest path for the robot from ``start`` to ``goal`` in the static
         map (A* on this grid, then line-of-sight shortcuts), or None when there is none."""
         classes = np.where(self.clearance <= self.RESOLUTION * 0.71, 100, 0).astype(np.int8)
@@ -224,12 +225,10 @@ class _Odometry:
 def _footprint_gap(mover: dict, size: tuple[float, float] | None, robot: np.ndarray, robot_radius: float) -> float:
     """Gap (m) between the robot's disc and a mover's footprint: a person's disc of
     PERSON_RADIUS, or a cart's box of ``size`` (length, width) along its heading."""
-    x, y, theta = mover["pose"]
-    dx, dy = robot[0] - x, robot[1] - y
     if size is None:
-        return math.hypot(dx, dy) - PERSON_RADIUS - robot_radius
-    c, s = math.cos(theta), math.sin(theta)
-    along, across = c * dx + s * dy, -s * dx + c * dy
+        x, y, _ = mover["pose"]
+        return math.hypot(robot[0] - x, robot[1] - y) - PERSON_RADIUS - robot_radius
+    along, across = to_body(mover["pose"], robot[:2])
     ox = max(abs(along) - size[0] / 2.0, 0.0)
     oy = max(abs(across) - size[1] / 2.0, 0.0)
     return math.hypot(ox, oy) - robot_radius
@@ -319,8 +318,7 @@ def run(
         if norm > limit:
             dv *= limit / norm
         velocity = velocity + dv
-        c, si = math.cos(pose[2]), math.sin(pose[2])
-        body = (c * velocity[0] + si * velocity[1], -si * velocity[0] + c * velocity[1])
+        body = rotate(-pose[2], velocity)
         elapsed_ms = (time.perf_counter() - t0) * 1000.0
         cycle_ms.append(elapsed_ms)
 
@@ -364,8 +362,8 @@ def run(
                 CycleRecord(
                     index=index,
                     stamp=stamp,
-                    pose=tuple(float(v) for v in pose),
-                    true_pose=tuple(float(v) for v in true_pose),
+                    pose=pose_tuple(pose),
+                    true_pose=pose_tuple(true_pose),
                     points=points,
                     dynamic=mask[valid],
                     objects=[

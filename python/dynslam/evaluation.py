@@ -36,6 +36,7 @@ from os import PathLike
 from typing import Any
 
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.geometry import FloatArray, between, compose, pose_tuple, rotate, to_body, to_world
 
 __all__ = [
     "Detection",
@@ -545,7 +546,7 @@ def score(
         moving = [m for m in truth_scan.movers if m.speed > min_speed]
         # Hit centroids of the counted movers, the points detections are matched to.
         counted = [m for m in moving if m.hits >= min_hits and m.hit_centroid is not None]
-        centroids = [m.hit_centroid for m in counted]
+        centroids = [m.hit_centroid for m in counted if m.hit_centroid is not None]  # all: narrows the type
         # Moving but too poorly seen to be counted: detections on them are not held against
         # the detector.
         faint = [m for m in moving if m.hits < min_hits or m.hit_centroid is None]
@@ -611,6 +612,10 @@ def score(
     )
 
 
+def _as_xy(vector: FloatArray) -> tuple[float, float]:
+    return (float(vector[0]), float(vector[1]))
+
+
 def in_frame_of(truth: Truth, poses: Sequence[Sequence[float]] | None = None) -> Truth:
     """The truth with every mover state in the frame the detections were made in.
 
@@ -632,18 +637,17 @@ def in_frame_of(truth: Truth, poses: Sequence[Sequence[float]] | None = None) ->
         x, y, th = (float(v) for v in (ts.pose if poses is None else poses[k]))
         if not all(math.isfinite(v) for v in (x, y, th)):
             raise DynslamError(f"{truth.path or 'truth'}: pose of scan {k} is not finite")
-        c, sn = math.cos(th), math.sin(th)
 
         def carry(px: float, py: float) -> tuple[float, float]:
-            return (x + c * px - sn * py, y + sn * px + c * py)
+            return _as_xy(to_world((x, y, th), (px, py)))
 
         movers = tuple(
             MoverState(
                 id=m.id,
-                pose=(*carry(m.pose[0], m.pose[1]), math.atan2(math.sin(th + m.pose[2]), math.cos(th + m.pose[2]))),
+                pose=pose_tuple(compose((x, y, th), m.pose)),
                 # A velocity clicked in the laser frame is relative to the sensor's axes, not its
                 # motion: only turned.
-                velocity=(c * m.velocity[0] - sn * m.velocity[1], sn * m.velocity[0] + c * m.velocity[1]),
+                velocity=_as_xy(rotate(th, m.velocity)),
                 speed=m.speed,
                 hits=m.hits,
                 hit_centroid=None if m.hit_centroid is None else carry(*m.hit_centroid),
@@ -666,17 +670,15 @@ def in_sensor_frame(truth: Truth) -> Truth:
     scans = []
     for ts in truth.scans:
         x, y, th = ts.pose
-        c, sn = math.cos(th), math.sin(th)
 
         def local(px: float, py: float) -> tuple[float, float]:
-            dx, dy = px - x, py - y
-            return (c * dx + sn * dy, -sn * dx + c * dy)
+            return _as_xy(to_body((x, y, th), (px, py)))
 
         movers = tuple(
             MoverState(
                 id=m.id,
-                pose=(*local(m.pose[0], m.pose[1]), math.atan2(math.sin(m.pose[2] - th), math.cos(m.pose[2] - th))),
-                velocity=(c * m.velocity[0] + sn * m.velocity[1], -sn * m.velocity[0] + c * m.velocity[1]),
+                pose=pose_tuple(between((x, y, th), m.pose)),
+                velocity=_as_xy(rotate(-th, m.velocity)),
                 speed=m.speed,
                 hits=m.hits,
                 hit_centroid=None if m.hit_centroid is None else local(*m.hit_centroid),

@@ -66,12 +66,13 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Literal, TextIO
+from typing import Any, Callable, Literal, TextIO, TypedDict
 
 import numpy as np
 
 from dynslam.detection import DetectorConfig
 from dynslam.errors import DynslamError
+from dynslam.geometry import pose_tuple, rotate
 from dynslam.navigation import NavigationConfig, NavStep
 
 __all__ = ["LiveConfig", "LiveSummary", "add_arguments", "run", "run_live", "simplify_path"]
@@ -459,14 +460,14 @@ class _Commander:
         from dynslam.robot import DutyCycleExceeded, LinkError
 
         vx, vy = float(step.velocity[0]), float(step.velocity[1])
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        body = (c * vx + s * vy, -s * vx + c * vy)
+        bvx, bvy = rotate(-pose[2], (vx, vy))
+        body = (float(bvx), float(bvy))
         # What the robot executes, in the world frame: the body-frame command it was sent
         # turned by its heading now (it does not turn), or along a path its measured velocity.
         executing: tuple[float, float] | None = None
         if self.state == "velocity" and self.last_velocity is not None:
-            bx, by = self.last_velocity
-            executing = (c * bx - s * by, s * bx + c * by)
+            wx, wy = rotate(pose[2], self.last_velocity)
+            executing = (float(wx), float(wy))
         elif self.state == "path":
             executing = velocity
         change = math.inf if executing is None else math.hypot(vx - executing[0], vy - executing[1])
@@ -673,6 +674,15 @@ def _percentile_ms(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q) * 1000.0) if values else None
 
 
+class _LoopState(TypedDict):
+    """What the loop last saw, for the status line and the supervisor thread."""
+
+    pose: np.ndarray
+    objects: int
+    lag: float
+    speed: float
+
+
 def run_live(
     config: LiveConfig,
     stop_event: threading.Event | None = None,
@@ -747,7 +757,7 @@ def run_live(
 
     t_start = time.monotonic()
     last_scan = [t_start]
-    state = {"pose": start.copy(), "objects": 0, "lag": 0.0, "speed": 0.0}
+    state: _LoopState = {"pose": start.copy(), "objects": 0, "lag": 0.0, "speed": 0.0}
     cycle_ms: deque[float] = deque(maxlen=20_000)
     trajectory: deque[np.ndarray] = deque(maxlen=100_000)
     done = threading.Event()  # the main loop is over (for the supervisor)
@@ -865,7 +875,7 @@ def run_live(
                 record = CycleRecord(
                     index=index,
                     stamp=stamp,
-                    pose=tuple(float(v) for v in pose),
+                    pose=pose_tuple(pose),
                     true_pose=None,
                     points=scan.points_global(pose),
                     dynamic=mask[valid],
@@ -993,7 +1003,7 @@ def run_live(
     summary.replans = dict(navigator.replans)
     summary.goal_reached = None if goal is None else goal_time is not None
     summary.time_to_goal_s = goal_time
-    summary.final_pose = tuple(float(v) for v in state["pose"])  # type: ignore[assignment]
+    summary.final_pose = pose_tuple(state["pose"])
     if cycle_ms:
         summary.ms_per_cycle = float(np.mean(cycle_ms))
         summary.ms_per_cycle_p95 = float(np.percentile(cycle_ms, 95))

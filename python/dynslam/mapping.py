@@ -139,15 +139,16 @@ def build_map(
     scans = list(scans)
     poses = [_checked_pose(raw, scan) for raw, scan in _paired(scans, poses)]
     stats = MapStats()
-    masks: list[np.ndarray | None] = [None] * len(scans)
+    masks: Sequence[np.ndarray | None] = [None] * len(scans)
     if remove_dynamic:
         # Forward, a scan is compared with the scans before it; the first scans have none, so
         # the detector also runs backwards in time (each scan compared with those after it),
         # and a beam is excluded if either pass finds it moving.
         forward = _dynamic_masks(scans, poses, detector_config, stats, reverse=False)
         backward = _dynamic_masks(scans, poses, detector_config, None, reverse=True)
-        masks = [f | b for f, b in zip(forward, backward)]
-        stats.excluded_beams = int(sum(np.count_nonzero(m) for m in masks))
+        moving = [f | b for f, b in zip(forward, backward)]
+        stats.excluded_beams = int(sum(np.count_nonzero(m) for m in moving))
+        masks = moving
     for scan, pose, exclude in zip(scans, poses, masks):
         grid.integrate(
             scan.ranges, scan.angles, [float(v) for v in pose],

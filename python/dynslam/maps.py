@@ -15,17 +15,18 @@ rule of ``map_saver``); and the YAML fields ``image`` (relative to the YAML file
 counter-clockwise), ``negate: 0``, ``occupied_thresh: 0.65``, ``free_thresh: 0.196`` and
 ``mode: trinary``.
 
-:func:`read_ros_map` is our reader of that specification: the required fields ``image``,
-``resolution``, ``origin``, ``occupied_thresh``, ``free_thresh``, ``negate`` and the optional
-``mode`` (``trinary``, the default; ``scale``; ``raw``); PGM images in binary (P5) and ASCII
-(P2) form, with ``#`` comments in the header, maxval up to 255 (values are scaled to 0..255).
-A pixel ``x`` becomes ``p = (255 - x) / 255`` (``negate: 0``) or ``p = x / 255`` (``negate: 1``);
-``trinary`` gives 100 if ``p > occupied_thresh``, 0 if ``p < free_thresh``, else -1; ``scale``
-gives 100, 0, or ``99 * (p - free_thresh) / (occupied_thresh - free_thresh)`` between; ``raw``
-gives ``x``. The YAML parser reads the flat ``key: value`` files map_server uses (flow ``[..]``
-or block ``- ..`` lists, quotes, ``#`` comments), not YAML at large; PNG and other image types
-are refused with a clear message. Errors are :class:`~dynslam.errors.LogFormatError` naming the
-file and the field, line or byte offset.
+:func:`read_ros_map` reads that specification as map_server does: the YAML is parsed by PyYAML
+(any YAML map_server takes: block or flow style, ``{image: m.png, ...}``, lists over several
+lines, quotes, comments) and must give the required fields ``image``, ``resolution``,
+``origin``, ``occupied_thresh``, ``free_thresh``, ``negate`` and may give ``mode``
+(``trinary``, the default; ``scale``; ``raw``). The image is read by Pillow, so PGM (P5/P2, any
+maxval), PNG, BMP and the rest load; the grey of a colour pixel is the mean of its colour
+channels (16-bit images scaled to 0..255), and in ``scale`` mode a pixel that is not opaque is
+unknown. A pixel ``x`` becomes ``p = (255 - x) / 255`` (``negate: 0``) or ``p = x / 255``
+(``negate: 1``); ``trinary`` gives 100 if ``p > occupied_thresh``, 0 if ``p < free_thresh``,
+else -1; ``scale`` gives 100, 0, or ``99 * (p - free_thresh) / (occupied_thresh -
+free_thresh)`` between; ``raw`` gives ``x``. Errors are :class:`~dynslam.errors.LogFormatError`
+naming the file and the line of the field (or the YAML syntax error).
 
 IEEE 1873-2015 (Robot Map Data Representation for Navigation)
 ---------------------------------------------------------------
@@ -58,6 +59,11 @@ same map in IEEE Std 1873-2015". That file's structure, which :func:`write_ieee1
       </cells>
     </grid_map>
 
+:func:`write_ieee1873` streams the cells row by row (memory stays one row whatever the map's
+size) and gzips the file when its name ends in ``.gz``; :func:`read_ieee1873` reads both.
+The format is one element per cell: 33 MB for FR079 uncropped, so :func:`write_map_files`
+writes it only when asked (``ieee1873`` or ``ieee1873.gz`` in ``formats``).
+
 Deviations from that file, all small: its ``map_type='1'`` attribute is left out (we do not know
 what the standard's enumeration means), its second ``<palette>`` is closed (the original is not
 well-formed XML), every ``<palette>`` has a ``value_end``, and its commented-out
@@ -73,6 +79,13 @@ PNG
 :func:`write_png` writes an 8-bit grayscale PNG with the PGM's colours, north (+y) at the top,
 with :mod:`zlib` and :mod:`struct` only.
 
+Cropping
+--------
+A grid sized for a whole run is mostly unknown cells (73.6 % of FR079's 896 x 960).
+:func:`write_map_files` cuts the map to its known cells plus :data:`CROP_MARGIN` (0.5 m) on each
+side (:func:`crop_map`) before writing, and writes the ``origin`` of the cut map's cell (0, 0),
+moved along the map's axes, so every cell keeps its place in the world.
+
 Every writer writes a temporary file beside its output and renames it over the output once
 complete (:func:`dynslam.outputs.replacing`): a full disk leaves the previous map as it was, and
 the error names the file.
@@ -81,9 +94,12 @@ the error names the file.
 from __future__ import annotations
 
 import datetime as _dt
-import re
+import gzip
+import io as _io
+import math
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -91,18 +107,26 @@ from xml.etree import ElementTree as ET
 from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
+import yaml
+from PIL import Image, UnidentifiedImageError
 
 from dynslam.errors import DynslamError, LogFormatError
-from dynslam.outputs import write_bytes, write_text
+from dynslam.outputs import replacing, write_bytes, write_text
 
 __all__ = [
+    "CROP_MARGIN",
+    "DEFAULT_MAP_FORMATS",
     "FREE_PIXEL",
     "IEEE1873Map",
+    "MAP_FORMATS",
     "MapArrays",
     "OCCUPIED_PIXEL",
     "UNKNOWN_PIXEL",
+    "crop_map",
+    "known_window",
     "map_arrays",
     "map_file_names",
+    "parse_map_formats",
     "read_ieee1873",
     "read_ros_map",
     "write_ieee1873",
@@ -193,13 +217,13 @@ def write_ros_map(prefix: str | Path, grid_or_arrays: Any) -> tuple[Path, Path]:
     m = map_arrays(grid_or_arrays)
     prefix = Path(prefix)
     pgm = prefix.with_name(prefix.name + ".pgm")
-    yaml = prefix.with_name(prefix.name + ".yaml")
+    yaml_path = prefix.with_name(prefix.name + ".yaml")
     height, width = m.classes.shape
     header = f"P5\n# CREATOR: dynslam {m.resolution:.3f} m/pix\n{width} {height}\n255\n"
     write_bytes(pgm, header.encode("ascii") + _pixels(m.classes).tobytes())
     x, y, yaw = m.origin
     write_text(
-        yaml,
+        yaml_path,
         f"image: {pgm.name}\n"
         f"resolution: {m.resolution!r}\n"
         f"origin: [{x!r}, {y!r}, {yaw!r}]\n"
@@ -208,71 +232,62 @@ def write_ros_map(prefix: str | Path, grid_or_arrays: Any) -> tuple[Path, Path]:
         f"free_thresh: {FREE_THRESH}\n"
         "mode: trinary\n",
     )
-    return pgm, yaml
+    return pgm, yaml_path
 
 
-def _strip_comment(line: str) -> str:
-    """``line`` without a ``#`` comment (a ``#`` inside quotes is kept)."""
-    quote = None
-    for i, ch in enumerate(line):
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in "'\"":
-            quote = ch
-        elif ch == "#" and (i == 0 or line[i - 1].isspace()):
-            return line[:i]
-    return line
+def _yaml_fields(path: Path) -> dict[str, tuple[Any, int]]:
+    """The top-level fields of a map_server YAML file, each with the line it is on.
 
-
-def _scalar(text: str) -> str:
-    text = text.strip()
-    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
-        return text[1:-1]
-    return text
-
-
-def _parse_map_yaml(path: Path) -> dict[str, tuple[Any, int]]:
-    """The ``key: value`` pairs of a map_server YAML file, each with its line number."""
+    Parsed by PyYAML (safe loader), so any YAML map_server takes loads: plain or quoted
+    scalars, flow (``{image: m.pgm, ...}``, ``[x, y, yaw]``) and block styles, lists over
+    several lines, comments, a ``---`` document start.
+    """
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise DynslamError(f"{path}: cannot read map file: {e.strerror}") from e
     except UnicodeDecodeError as e:
         raise LogFormatError(path, None, f"not UTF-8 text ({e.reason})") from None
-    out: dict[str, tuple[Any, int]] = {}
-    pending: str | None = None
-    for number, raw in enumerate(text.splitlines(), start=1):
-        line = _strip_comment(raw).rstrip()
-        if not line.strip() or line.strip() in ("---", "..."):
-            continue
-        stripped = line.lstrip()
-        if stripped.startswith("- ") or stripped == "-":
-            if pending is None:
-                raise LogFormatError(
-                    path, number, f"a list item outside any field: {raw.strip()!r}"
-                )
-            out[pending][0].append(_scalar(stripped[1:]))
-            continue
-        pending = None
-        key, sep, value = line.partition(":")
-        if not sep or line[0].isspace():
-            raise LogFormatError(path, number, f"expected 'key: value', got {raw.strip()!r}")
-        key = _scalar(key)
-        value = value.strip()
-        if key in out:
-            raise LogFormatError(path, number, f"field {key!r} given twice")
-        if value == "":
-            out[key] = ([], number)
-            pending = key
-        elif value.startswith("["):
-            if not value.endswith("]"):
-                raise LogFormatError(path, number, f"{key}: unterminated list {value!r}")
-            inner = value[1:-1].strip()
-            out[key] = ([_scalar(v) for v in inner.split(",")] if inner else [], number)
-        else:
-            out[key] = (_scalar(value), number)
-    return out
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            raise LogFormatError(path, None, "empty map file: no fields")
+        if not isinstance(node, yaml.MappingNode):
+            kind = type(node).__name__.removesuffix("Node").lower()
+            raise LogFormatError(
+                path, node.start_mark.line + 1, f"expected 'key: value' fields, got a {kind}"
+            )
+        out: dict[str, tuple[Any, int]] = {}
+        for key_node, value_node in node.value:
+            line = key_node.start_mark.line + 1
+            key = loader.construct_object(key_node, deep=True)
+            if not isinstance(key, str):
+                raise LogFormatError(path, line, f"field name {key!r} is not text")
+            if key in out:
+                raise LogFormatError(path, line, f"field {key!r} given twice")
+            out[key] = (loader.construct_object(value_node, deep=True), line)
+        return out
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        line_number = mark.line + 1 if mark is not None else None
+        context = e.context or ""
+        if context and e.context_mark is not None and e.context_mark is not mark:
+            context += f" (from line {e.context_mark.line + 1})"
+        problem = ", ".join(p for p in (context, e.problem) if p)
+        raise LogFormatError(path, line_number, f"not valid YAML: {problem}") from None
+    except yaml.YAMLError as e:
+        raise LogFormatError(path, None, f"not valid YAML: {e}") from None
+    finally:
+        loader.dispose()
+
+
+def _real(value: Any) -> float:
+    """``value`` as a float: a YAML number, or text a C++ ``double`` reads (PyYAML reads
+    ``1e-3`` as text, yaml-cpp as a number); raises ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(value)
+    return float(value)
 
 
 def _number(path: Path, fields: dict[str, tuple[Any, int]], key: str) -> float:
@@ -280,9 +295,7 @@ def _number(path: Path, fields: dict[str, tuple[Any, int]], key: str) -> float:
         raise LogFormatError(path, None, f"missing required field {key!r}")
     value, line = fields[key]
     try:
-        if isinstance(value, list):
-            raise ValueError
-        number = float(value)
+        number = _real(value)
     except ValueError:
         raise LogFormatError(path, line, f"{key}: expected a number, got {value!r}") from None
     if not np.isfinite(number):
@@ -290,107 +303,62 @@ def _number(path: Path, fields: dict[str, tuple[Any, int]], key: str) -> float:
     return number
 
 
-def _pgm_token(data: bytes, pos: int, path: Path, what: str) -> tuple[bytes, int]:
-    """The next header token at or after ``pos`` (skipping whitespace and ``#`` comments)."""
-    n = len(data)
-    while pos < n:
-        c = data[pos]
-        if c in b" \t\r\n\x0b\x0c":
-            pos += 1
-        elif c == ord("#"):
-            end = data.find(b"\n", pos)
-            pos = n if end < 0 else end + 1
-        else:
-            break
-    start = pos
-    while pos < n and data[pos] not in b" \t\r\n\x0b\x0c#":
-        pos += 1
-    if start == pos:
-        raise LogFormatError(path, None, f"truncated PGM header: no {what} (byte offset {start})")
-    return data[start:pos], pos
+def _read_image(path: Path, mode: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """The grey level (0..255, float64, image row 0 first: the top) of every pixel of the map
+    image at ``path``, and its alpha (0..255) or None, read by Pillow.
 
-
-def _read_pgm(path: Path) -> np.ndarray:
-    """The pixels of a P5 or P2 PGM as uint8, image row 0 first (the top)."""
+    As map_server does: the grey of a colour pixel is the mean of its colour channels (alpha
+    excluded, except in ``trinary`` mode, where ROS 1's map_server averages it in too); 16-bit
+    images are scaled to 0..255; palette and 1-bit images are expanded.
+    """
     try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise DynslamError(f"{path}: cannot read map image: {e.strerror}") from e
-    magic = data[:2]
-    if magic not in (b"P5", b"P2"):
+        with Image.open(path) as opened:
+            opened.load()
+            image: Image.Image = opened
+            if image.mode == "P":
+                image = image.convert("RGBA" if "transparency" in image.info else "RGB")
+            elif image.mode == "1":
+                image = image.convert("L")
+            elif image.mode in ("CMYK", "YCbCr", "LAB", "HSV"):
+                image = image.convert("RGB")
+            elif image.mode == "PA":
+                image = image.convert("RGBA")
+            data = np.asarray(image)
+            bands = image.getbands()
+    except FileNotFoundError:
+        raise LogFormatError(path, None, "no such file") from None
+    except UnidentifiedImageError:
         raise LogFormatError(
-            path, None, f"not a PGM image (magic {magic!r} at byte offset 0; P5 or P2 expected)"
-        )
-    pos = 2
-    values = []
-    for what in ("width", "height", "maxval"):
-        token, end = _pgm_token(data, pos, path, what)
-        if not token.isdigit():
-            raise LogFormatError(
-                path,
-                None,
-                f"PGM {what}: expected a positive integer at byte offset {pos}, got {token!r}",
-            )
-        values.append(int(token))
-        pos = end
-    width, height, maxval = values
-    if width == 0 or height == 0:
-        raise LogFormatError(path, None, f"PGM width and height must be >= 1, got {width}x{height}")
-    if not 1 <= maxval <= 255:
-        raise LogFormatError(
-            path, None, f"PGM maxval: {maxval} is not supported (1..255: 8-bit maps only)"
-        )
-    count = width * height
-    if magic == b"P5":
-        # Exactly one whitespace byte separates maxval from the raster.
-        if pos >= len(data) or data[pos] not in b" \t\r\n\x0b\x0c":
-            raise LogFormatError(
-                path, None, f"PGM header: no whitespace after maxval (byte offset {pos})"
-            )
-        start = pos + 1
-        raster = data[start : start + count]
-        if len(raster) < count:
-            raise LogFormatError(
-                path,
-                None,
-                f"truncated PGM raster: {width}x{height} needs {count} bytes from byte offset "
-                f"{start}, the file ends at byte offset {len(data)} ({len(raster)} bytes)",
-            )
-        pix = np.frombuffer(raster, dtype=np.uint8).reshape(height, width).astype(np.int32)
+            path, None, "not an image Pillow reads (PGM, PNG, BMP, ... expected)"
+        ) from None
+    except (OSError, ValueError, SyntaxError) as e:
+        raise LogFormatError(path, None, f"cannot read the map image: {e}") from None
+    if data.ndim == 2:
+        data = data[:, :, None]
+    values = data.astype(np.float64)
+    if image.mode.startswith("I") or data.dtype.itemsize > 1:
+        # 16-bit grey (PGM maxval > 255, 16-bit PNG): scale to 8 bits.
+        values = values * (255.0 / 65535.0)
+    if data.shape[0] == 0 or data.shape[1] == 0:
+        raise LogFormatError(path, None, f"the map image is empty ({data.shape[1]}x{data.shape[0]})")
+    alpha = None
+    if bands and bands[-1] == "A" and len(bands) > 1:
+        alpha = values[:, :, -1]
+        colour = values if mode == "trinary" else values[:, :, :-1]
     else:
-        body = data[pos:]
-        tokens = re.findall(rb"#[^\n]*|\S+", body)
-        samples = [t for t in tokens if not t.startswith(b"#")]
-        if len(samples) < count:
-            raise LogFormatError(
-                path,
-                None,
-                f"truncated PGM raster: {width}x{height} needs {count} samples after byte offset "
-                f"{pos}, got {len(samples)}",
-            )
-        try:
-            pix = np.array([int(t) for t in samples[:count]], dtype=np.int64).reshape(height, width)
-        except ValueError:
-            bad = next(t for t in samples[:count] if not t.isdigit())
-            raise LogFormatError(path, None, f"PGM raster: not a number: {bad!r}") from None
-    if pix.max(initial=0) > maxval:
-        raise LogFormatError(
-            path, None, f"PGM raster: sample {int(pix.max())} exceeds maxval {maxval}"
-        )
-    if maxval != 255:
-        pix = np.rint(pix * (255.0 / maxval))
-    return pix.astype(np.uint8)
+        colour = values
+    return colour.mean(axis=2), alpha
 
 
 def read_ros_map(yaml_path: str | Path) -> MapArrays:
-    """Read a ROS ``map_server`` map (YAML + PGM): ``(classes, resolution, origin)``, classes
+    """Read a ROS ``map_server`` map (YAML + image): ``(classes, resolution, origin)``, classes
     (height, width) int8 with row 0 at the bottom (int16 for ``mode: raw``)."""
     path = Path(yaml_path)
-    fields = _parse_map_yaml(path)
+    fields = _yaml_fields(path)
     if "image" not in fields:
         raise LogFormatError(path, None, "missing required field 'image'")
     image, image_line = fields["image"]
-    if isinstance(image, list) or not image:
+    if not isinstance(image, str) or not image.strip():
         raise LogFormatError(path, image_line, f"image: expected a file name, got {image!r}")
     resolution = _number(path, fields, "resolution")
     if resolution <= 0:
@@ -403,7 +371,7 @@ def read_ros_map(yaml_path: str | Path) -> MapArrays:
     try:
         if not isinstance(origin_raw, list) or len(origin_raw) != 3:
             raise ValueError
-        origin = tuple(float(v) for v in origin_raw)
+        origin = tuple(_real(v) for v in origin_raw)
         if not all(np.isfinite(origin)):
             raise ValueError
     except ValueError:
@@ -427,28 +395,29 @@ def read_ros_map(yaml_path: str | Path) -> MapArrays:
     mode, mode_line = fields.get("mode", ("trinary", None))
     if mode not in ("trinary", "scale", "raw"):
         raise LogFormatError(path, mode_line, f"mode: expected trinary, scale or raw, got {mode!r}")
-    image_path = Path(image)
+    image_path = Path(image.strip())
     if not image_path.is_absolute():
         image_path = path.parent / image_path
-    if image_path.suffix.lower() not in (".pgm", ".pnm", ""):
-        raise LogFormatError(
-            path, image_line, f"image: {image!r} is not a PGM; this reader reads PGM (P5/P2) only"
-        )
     if not image_path.is_file():
         raise LogFormatError(path, image_line, f"image: {image_path} does not exist")
-    pix = _read_pgm(image_path)[::-1]  # row 0 at the bottom
+    grey, alpha = _read_image(image_path, mode)
+    grey = grey[::-1]  # row 0 at the bottom
     if mode == "raw":
-        classes = pix.astype(np.int16)
+        classes: np.ndarray = np.rint(grey).astype(np.int16)
     else:
-        p = pix / 255.0 if negate_value == 1.0 else (255 - pix.astype(np.float64)) / 255.0
+        p = grey / 255.0 if negate_value == 1.0 else (255.0 - grey) / 255.0
         if mode == "trinary":
             classes = np.full(p.shape, -1, dtype=np.int8)
         else:
             span = occ - free
             ratio = np.clip((p - free) / span, 0.0, 1.0) if span > 0 else np.zeros_like(p)
             classes = (99 * ratio).astype(np.int8, casting="unsafe")
-        classes[p > occ] = 100
-        classes[p < free] = 0
+            if alpha is not None:
+                # map_server: a pixel that is not opaque is unknown in scale mode.
+                classes[alpha[::-1] < 255] = -1
+        opaque = np.ones(p.shape, dtype=bool) if alpha is None or mode == "trinary" else alpha[::-1] >= 255
+        classes[(p > occ) & opaque] = 100
+        classes[(p < free) & opaque] = 0
     return MapArrays(np.ascontiguousarray(classes), resolution, (origin[0], origin[1], origin[2]))
 
 
@@ -553,12 +522,28 @@ def write_ieee1873(
         "  </palette_elements>\n",
         "  <cells>\n",
     ]
-    ys, xs = np.indices(values.shape)
-    body = "".join(
-        f'    <cell x="{i}" y="{j}" value="{v}"/>\n'
-        for i, j, v in zip(xs.ravel().tolist(), ys.ravel().tolist(), values.ravel().tolist())
-    )
-    return write_text(path, "".join(head) + body + "  </cells>\n</grid_map>\n")
+    path = Path(path)
+    with replacing(path) as partial, _open_xml(partial, path, "wt") as out:
+        out.write("".join(head))
+        # Row by row: memory stays one row of text whatever the map's size.
+        for j in range(height):
+            out.write(
+                "".join(
+                    f'    <cell x="{i}" y="{j}" value="{v}"/>\n'
+                    for i, v in enumerate(values[j].tolist())
+                )
+            )
+        out.write("  </cells>\n</grid_map>\n")
+    return path
+
+
+def _open_xml(file: Path, name: Path, mode: str) -> Any:
+    """``file`` opened as UTF-8 text, through gzip when ``name`` ends in ``.gz``."""
+    if name.name.endswith(".gz"):
+        # mtime=0: the same map gives the same bytes.
+        raw = gzip.GzipFile(file, mode.replace("t", "b"), compresslevel=6, mtime=0)
+        return _io.TextIOWrapper(raw, encoding="utf-8")
+    return open(file, mode, encoding="utf-8")
 
 
 def _attr_number(path: Path, elem: ET.Element, where: str, name: str, kind: type) -> Any:
@@ -581,7 +566,12 @@ def read_ieee1873(path: str | Path) -> IEEE1873Map:
     """Read and validate an IEEE 1873-2015 XML grid map (the structure of the module docstring)."""
     path = Path(path)
     try:
-        root = ET.parse(path).getroot()
+        with open(path, "rb") as stream:
+            gzipped = stream.read(2) == b"\x1f\x8b"
+        with gzip.open(path, "rb") if gzipped else open(path, "rb") as source:
+            root = ET.parse(source).getroot()
+    except (gzip.BadGzipFile, EOFError, zlib.error) as e:
+        raise LogFormatError(path, None, f"damaged gzip file: {e}") from None
     except OSError as e:
         raise DynslamError(f"{path}: cannot read map file: {e.strerror}") from e
     except ET.ParseError as e:
@@ -735,21 +725,168 @@ def write_png(path: str | Path, grid_or_arrays: Any, *, scale: int = 1) -> Path:
     return write_bytes(path, png)
 
 
-def map_file_names(prefix: str | Path) -> list[Path]:
-    """The files :func:`write_map_files` writes: ``PREFIX.pgm``, ``.yaml``, ``.xml``, ``.png``."""
+#: The formats :func:`write_map_files` knows, and the suffixes of their files.
+MAP_FORMATS: dict[str, tuple[str, ...]] = {
+    "ros": (".pgm", ".yaml"),
+    "png": (".png",),
+    "ieee1873": (".xml",),
+    "ieee1873.gz": (".xml.gz",),
+}
+#: What :func:`write_map_files` writes unless told otherwise: the IEEE 1873 XML, one element per
+#: cell (33 MB for FR079), is opt-in.
+DEFAULT_MAP_FORMATS = ("ros", "png")
+#: Known cells kept around the known area when a written map is cropped (metres).
+CROP_MARGIN = 0.5
+
+
+def parse_map_formats(text: str | Sequence[str]) -> tuple[str, ...]:
+    """``"ros,png,ieee1873"`` (or a sequence of names) as a checked tuple of :data:`MAP_FORMATS`
+    names, in the given order, without repeats; raises :class:`DynslamError` naming a bad one."""
+    names = [n.strip() for n in text.split(",")] if isinstance(text, str) else [str(n) for n in text]
+    out: list[str] = []
+    for name in names:
+        if name not in MAP_FORMATS:
+            raise DynslamError(
+                f"map format {name!r} is not one of {', '.join(MAP_FORMATS)}"
+            )
+        if name not in out:
+            out.append(name)
+    if not out:
+        raise DynslamError("no map format given")
+    return tuple(out)
+
+
+def map_file_names(
+    prefix: str | Path, formats: str | Sequence[str] = DEFAULT_MAP_FORMATS
+) -> list[Path]:
+    """The files :func:`write_map_files` writes for ``formats``, in their order: ``ros``
+    ``PREFIX.pgm`` + ``PREFIX.yaml``, ``png`` ``PREFIX.png``, ``ieee1873`` ``PREFIX.xml``
+    (``ieee1873.gz``: ``PREFIX.xml.gz``)."""
     prefix = Path(prefix)
-    return [prefix.with_name(prefix.name + suffix) for suffix in (".pgm", ".yaml", ".xml", ".png")]
+    return [
+        prefix.with_name(prefix.name + suffix)
+        for name in parse_map_formats(formats)
+        for suffix in MAP_FORMATS[name]
+    ]
 
 
-def write_map_files(prefix: str | Path, grid_or_arrays: Any) -> list[Path]:
-    """Write the map in every format: ``PREFIX.pgm`` + ``PREFIX.yaml`` (ROS), ``PREFIX.xml``
-    (IEEE 1873) and ``PREFIX.png``, making ``PREFIX``'s folder if need be; returns the four paths
-    (:func:`map_file_names`)."""
+def known_window(classes: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    """Rows and columns of the smallest box holding every known cell (class != -1) of
+    ``classes``, grown by ``margin`` cells on each side within the array; None when no cell is
+    known."""
+    known = np.asarray(classes) != -1
+    rows = np.flatnonzero(known.any(axis=1))
+    cols = np.flatnonzero(known.any(axis=0))
+    if rows.size == 0:
+        return None
+    height, width = known.shape
+    return (
+        slice(max(int(rows[0]) - margin, 0), min(int(rows[-1]) + 1 + margin, height)),
+        slice(max(int(cols[0]) - margin, 0), min(int(cols[-1]) + 1 + margin, width)),
+    )
+
+
+def _shifted_origin(
+    origin: tuple[float, float, float], resolution: float, row0: int, col0: int
+) -> tuple[float, float, float]:
+    """The origin of the map whose cell (0, 0) is cell (``row0``, ``col0``) of a map with
+    ``origin``: moved along the map's own axes (rotated by its yaw)."""
+    x, y, yaw = origin
+    dx, dy = col0 * resolution, row0 * resolution
+    c, s = math.cos(yaw), math.sin(yaw)
+    # 12 significant digits: -11.6, not -11.600000000000001 (far below a cell either way).
+    return (float(f"{x + c * dx - s * dy:.12g}"), float(f"{y + s * dx + c * dy:.12g}"), yaw)
+
+
+def crop_map(grid_or_arrays: Any, margin: float = CROP_MARGIN) -> MapArrays:
+    """The map cut to its known cells plus ``margin`` metres (whole cells, rounded up) on every
+    side, with the ``origin`` of the cut map's cell (0, 0): every kept cell keeps its place in
+    the world. A map with no known cell is returned whole."""
+    m = map_arrays(grid_or_arrays)
+    window = known_window(m.classes, _margin_cells(margin, m.resolution))
+    if window is None:
+        return m
+    rows, cols = window
+    return MapArrays(
+        np.ascontiguousarray(m.classes[rows, cols]),
+        m.resolution,
+        _shifted_origin(m.origin, m.resolution, rows.start, cols.start),
+    )
+
+
+def _margin_cells(margin: float, resolution: float) -> int:
+    if not (math.isfinite(margin) and margin >= 0):
+        raise DynslamError(f"margin must be finite and >= 0, got {margin}")
+    return math.ceil(margin / resolution - 1e-9)
+
+
+class _CroppedGrid:
+    """A window of a grid, with what :func:`write_ieee1873` and :func:`map_arrays` read from a
+    grid (``classify``, ``probabilities``, ``log_odds``, ``resolution``, ``origin``)."""
+
+    def __init__(self, grid: Any, rows: slice, cols: slice) -> None:
+        self._grid, self._rows, self._cols = grid, rows, cols
+        self.resolution = float(grid.resolution)
+        x, y = (float(v) for v in grid.origin)
+        ox, oy, _ = _shifted_origin((x, y, 0.0), self.resolution, rows.start, cols.start)
+        self.origin = (ox, oy)
+
+    def _cut(self, array: Any) -> np.ndarray:
+        return np.ascontiguousarray(np.asarray(array)[self._rows, self._cols])
+
+    def classify(self) -> np.ndarray:
+        return self._cut(self._grid.classify())
+
+    def probabilities(self) -> np.ndarray:
+        return self._cut(self._grid.probabilities())
+
+    def log_odds(self) -> np.ndarray:
+        return self._cut(self._grid.log_odds())
+
+
+def write_map_files(
+    prefix: str | Path,
+    grid_or_arrays: Any,
+    formats: str | Sequence[str] = DEFAULT_MAP_FORMATS,
+    *,
+    crop: bool = True,
+    margin: float = CROP_MARGIN,
+) -> list[Path]:
+    """Write the map in ``formats`` (:data:`MAP_FORMATS`; default ROS PGM + YAML and PNG) under
+    ``PREFIX``, making ``PREFIX``'s folder if need be; returns the paths
+    (:func:`map_file_names`).
+
+    With ``crop`` (the default) the map is first cut to its known cells plus ``margin`` metres
+    (:func:`crop_map`): a grid sized for the whole run holds mostly unknown cells (73.6 % of
+    FR079's). The written ``origin`` is that of the cut map, so each cell keeps its place.
+    """
+    names = parse_map_formats(formats)
     prefix = Path(prefix)
     if prefix.parent != Path(""):
         prefix.parent.mkdir(parents=True, exist_ok=True)
-    pgm, yaml, xml, png = map_file_names(prefix)
-    write_ros_map(prefix, grid_or_arrays)
-    write_ieee1873(xml, grid_or_arrays)
-    write_png(png, grid_or_arrays)
-    return [pgm, yaml, xml, png]
+    m = map_arrays(grid_or_arrays)
+    source: Any = grid_or_arrays
+    if crop:
+        window = known_window(m.classes, _margin_cells(margin, m.resolution))
+        if window is not None:
+            rows, cols = window
+            m = MapArrays(
+                np.ascontiguousarray(m.classes[rows, cols]),
+                m.resolution,
+                _shifted_origin(m.origin, m.resolution, rows.start, cols.start),
+            )
+            is_grid = hasattr(grid_or_arrays, "probabilities") and hasattr(grid_or_arrays, "log_odds")
+            source = _CroppedGrid(grid_or_arrays, rows, cols) if is_grid else m
+    else:
+        source = grid_or_arrays if hasattr(grid_or_arrays, "probabilities") else m
+    paths = map_file_names(prefix, names)
+    created = _dt.datetime.now(_dt.timezone.utc)  # one stamp for .xml and .xml.gz
+    for name in names:
+        if name == "ros":
+            write_ros_map(prefix, m)
+        elif name == "png":
+            write_png(prefix.with_name(prefix.name + ".png"), m)
+        else:
+            xml = prefix.with_name(prefix.name + MAP_FORMATS[name][0])
+            write_ieee1873(xml, source, created=created)
+    return paths

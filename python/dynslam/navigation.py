@@ -32,20 +32,11 @@ from dynslam import _core
 from dynslam.detection import DynamicObject
 from dynslam.errors import DynslamError
 
-__all__ = ["NavStep", "NavigationConfig", "Navigator", "compose"]
+__all__ = ["NavStep", "NavigationConfig", "Navigator"]
 
 #: Most cells the navigation map may have (4 x 10^7: 316 m square at 5 cm), so that a goal
 #: typed far off the map is an error and not a request for terabytes.
 MAX_MAP_CELLS = 40_000_000
-
-
-def compose(a: np.ndarray | Sequence[float], b: np.ndarray | Sequence[float]) -> np.ndarray:
-    """The SE(2) pose ``a ∘ b``: ``b`` expressed in ``a``'s frame, in ``a``'s parent frame."""
-    ax, ay, at = (float(v) for v in a)
-    bx, by, bt = (float(v) for v in b)
-    c, s = math.cos(at), math.sin(at)
-    theta = math.atan2(math.sin(at + bt), math.cos(at + bt))
-    return np.array([ax + c * bx - s * by, ay + s * bx + c * by, theta])
 
 
 @dataclass
@@ -340,7 +331,7 @@ class Navigator:
             cx, cy = o.center
             track = tracks.get(o.track) if o.track is not None else None
             half_length = 0.0
-            if track is not None and track.get("confirmed"):
+            if o.track is not None and track is not None and track.get("confirmed"):
                 vx, vy = track["velocity"]
                 speed = math.hypot(vx, vy)
                 if speed > 0.3:

@@ -14,8 +14,9 @@ from dynslam import _core
 from dynslam.datasets import Scan
 from dynslam.detection import Detector, DetectorConfig, DynamicObject
 from dynslam.errors import DynslamError
+from dynslam.geometry import compose
 from dynslam.mapping import dynamic_mask
-from dynslam.navigation import Navigator, compose
+from dynslam.navigation import Navigator
 from dynslam.slam import Slam
 
 __all__ = ["Perception", "Perceived"]

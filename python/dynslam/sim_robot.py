@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from dynslam.errors import DynslamError
+from dynslam.geometry import pose_tuple
 
 __all__ = ["E2EResult", "RobotTruth", "SimulatedRobot", "add_arguments", "run", "run_e2e"]
 
@@ -135,7 +136,7 @@ class SimulatedRobot:
         self.rate_hz = float(rate_hz)
         self.robot_radius = robot_radius
         self.kinds = self.sim.mover_kinds()
-        self.start_pose = tuple(float(v) for v in (start if start is not None else _start_pose(self.sim)))
+        self.start_pose = pose_tuple(start if start is not None else _start_pose(self.sim))
         self.sim.set_pose(list(self.start_pose))
         self.sim.set_give_way(robot_radius if people == "yielding" else None)
         self.pose = self.start_pose

@@ -44,6 +44,7 @@ from typing import Any, Literal
 import numpy as np
 
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.geometry import between, compose, rotate, wrap
 
 __all__ = [
     "ATE",
@@ -169,30 +170,6 @@ def read_relations(path: str | PathLike[str]) -> np.ndarray:
     """
     table, _lines = _read_table(path, _RELATION_FIELDS)
     return table
-
-
-# --------------------------------------------------------------------------------------------
-# SE(2)
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``inv(a) ∘ b`` row by row for (k, 3) poses: b expressed in the frame of a."""
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    return np.column_stack((c * dx + s * dy, -s * dx + c * dy, _wrap(b[:, 2] - a[:, 2])))
-
-
-def _apply(transform: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """``transform ∘ pose`` for each row of (k, 3) ``poses``."""
-    c, s = math.cos(transform[2]), math.sin(transform[2])
-    x = transform[0] + c * poses[:, 0] - s * poses[:, 1]
-    y = transform[1] + s * poses[:, 0] + c * poses[:, 1]
-    return np.column_stack((x, y, _wrap(poses[:, 2] + transform[2])))
 
 
 def _check_trajectory(stamps: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -411,12 +388,12 @@ def relation_errors(
     rows = np.flatnonzero(ok)
     i, j = i[rows], j[rows]
 
-    estimated = _between(poses[i], poses[j])
+    estimated = between(poses[i], poses[j])
     truth = relations[rows][:, [2, 3, 7]]
     # e = inv(δ*) ∘ δ: its translation is R(θ*)ᵀ (t - t*), whose norm is |t - t*|.
-    error = _between(truth, estimated)
+    error = between(truth, estimated)
     translational = np.hypot(error[:, 0], error[:, 1])
-    rotational = np.abs(_wrap(error[:, 2]))
+    rotational = np.abs(wrap(error[:, 2]))
     return RelationErrors(
         translational=translational,
         rotational=rotational,
@@ -506,10 +483,8 @@ class ATE:
 def _align_first(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """The transform taking est[0] onto truth[0]: truth[0] ∘ inv(est[0])."""
     theta = float(truth[0, 2] - est[0, 2])
-    c, s = math.cos(theta), math.sin(theta)
-    x = truth[0, 0] - (c * est[0, 0] - s * est[0, 1])
-    y = truth[0, 1] - (s * est[0, 0] + c * est[0, 1])
-    return np.array([x, y, float(_wrap(theta))])
+    x, y = truth[0, :2] - rotate(theta, est[0, :2])
+    return np.array([x, y, float(wrap(theta))])
 
 
 def _align_se2(est: np.ndarray, truth: np.ndarray) -> np.ndarray | None:
@@ -525,8 +500,7 @@ def _align_se2(est: np.ndarray, truth: np.ndarray) -> np.ndarray | None:
     if spread == 0.0 or math.hypot(dot, cross) <= 1e-12 * spread:
         return None
     theta = math.atan2(cross, dot)
-    c, s = math.cos(theta), math.sin(theta)
-    t = qc - np.array([c * pc[0] - s * pc[1], s * pc[0] + c * pc[1]])
+    t = qc - rotate(theta, pc)
     return np.array([t[0], t[1], theta])
 
 
@@ -557,7 +531,7 @@ def absolute_trajectory_error(
         transform = _align_first(est, truth) if fitted is None else fitted
     else:
         raise DynslamError(f"align must be 'first' or 'se2', not {align!r}")
-    aligned = _apply(transform, est)
+    aligned = compose(transform, est)
     translational = np.hypot(aligned[:, 0] - truth[:, 0], aligned[:, 1] - truth[:, 1])
-    rotational = np.abs(_wrap(aligned[:, 2] - truth[:, 2]))
+    rotational = np.abs(wrap(aligned[:, 2] - truth[:, 2]))
     return ATE(translational, rotational, transform, align)

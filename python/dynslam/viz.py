@@ -35,7 +35,7 @@ import sys
 import warnings
 from collections import deque
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -126,7 +126,7 @@ _PACKED_PALETTE = (
 _PACKED_UNTRACKED = _packed(*_UNTRACKED)[0]
 
 
-def _track_colors(tracks: list[int | None]) -> np.ndarray:
+def _track_colors(tracks: Sequence[int | None]) -> np.ndarray:
     out = np.empty(len(tracks), dtype=np.uint32)
     for i, t in enumerate(tracks):
         out[i] = _PACKED_UNTRACKED if t is None or t < 0 else _PACKED_PALETTE[t % len(_PALETTE)]
@@ -240,7 +240,7 @@ class RerunVisualizer:
         self._title = app_id
         self._bounds: Bounds | None = None
 
-        sinks = []
+        sinks: list[rr.FileSink | rr.GrpcSink] = []
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(self.path)))

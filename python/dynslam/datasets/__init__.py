@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+from os import PathLike
 from pathlib import Path
 
 from dynslam.datasets.base import (
@@ -48,7 +49,7 @@ __all__ = [
 ]
 
 
-def open_dataset(path: str | Path, footprint: Footprint | None = None, **options: object) -> Dataset:
+def open_dataset(path: str | PathLike[str], footprint: Footprint | None = None, **options: object) -> Dataset:
     """The reader for the log at ``path``, given ``options`` (keyword arguments of that reader).
 
     ``footprint`` masks the robot's own returns in every scan (:class:`Footprint`). Every

@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from dynslam.datasets.footprint import Footprint
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError
 
@@ -139,7 +140,7 @@ class Dataset(ABC):
         self.stats = ReadStats()
         #: The robot's footprint (:class:`~dynslam.datasets.footprint.Footprint`), or None: its
         #: returns are masked in every scan before anything else sees it.
-        self.footprint = None
+        self.footprint: Footprint | None = None
 
     @property
     def name(self) -> str:

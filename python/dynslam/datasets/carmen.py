@@ -483,7 +483,7 @@ def _robotlaser1_line(scan: Scan, hostname: str) -> str:
 
 def _text_output(raw: IO[bytes], path: Path) -> IO[str]:
     """A text stream onto ``raw``, gzip-compressed when ``path`` (the final name) ends in .gz."""
-    binary: IO[bytes] = raw
+    binary: IO[bytes] | gzip.GzipFile = raw
     if path.name.endswith(".gz"):
         # The header names the final file, and mtime=0 keeps the bytes reproducible.
         binary = gzip.GzipFile(filename=path.name, mode="wb", fileobj=raw, mtime=0)

@@ -31,6 +31,7 @@ import zipfile
 import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,7 +96,8 @@ def write_recording(path: str | Path, scans: Iterable[Scan]) -> int:
         odometry.append(zero if scan.odometry is None else scan.odometry)
         origins.append(scan.origin)
     sizes = np.array([r.size for r in ranges], dtype=np.int64)
-    arrays: dict[str, np.ndarray] = {
+    # Values typed Any: numpy's stub checks **arrays against savez's allow_pickle: bool too.
+    arrays: dict[str, Any] = {
         "format": np.array(FORMAT_TAG),
         "offsets": np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
         "ranges": np.concatenate(ranges) if ranges else np.zeros(0),

@@ -26,6 +26,7 @@ from rosbags.typesys import Stores, get_typestore
 from dynslam.datasets.base import Dataset, ReadLimits
 from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.geometry import compose, wrap
 
 __all__ = ["PersonLabel", "RosbagDataset", "read_person_labels", "unpacked_bag"]
 
@@ -44,21 +45,10 @@ _BAG_ERRORS = (
 )  # fmt: skip
 
 
-def _wrap(angle: float) -> float:
-    """``angle`` wrapped into [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _yaw(q: object) -> float:
     """Rotation about z of the quaternion ``q`` (with fields x, y, z, w)."""
     x, y, z, w = q.x, q.y, q.z, q.w  # type: ignore[attr-defined]
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The 2D pose ``b`` (given in the frame of ``a``) in the frame ``a`` is given in."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])])
 
 
 def _stamp(header: object, bag_time_ns: int) -> float:
@@ -137,7 +127,7 @@ def _interpolate_pose(times: np.ndarray, poses: np.ndarray, t: float) -> np.ndar
     alpha = (t - times[lo]) / span if span > 0 else 0.0
     p0, p1 = poses[lo], poses[hi]
     xy = p0[:2] + alpha * (p1[:2] - p0[:2])
-    theta = _wrap(p0[2] + alpha * _wrap(p1[2] - p0[2]))
+    theta = wrap(p0[2] + alpha * wrap(p1[2] - p0[2]))
     return np.array([xy[0], xy[1], theta])
 
 
@@ -259,7 +249,7 @@ class RosbagDataset(Dataset):
                 frame = _frame(msg.header.frame_id)
                 if frame not in mounts:
                     mounts[frame] = self._mount(parents, base_frame, frame)
-                pose = _compose(base, mounts[frame])
+                pose = compose(base, mounts[frame])
             yield Scan.from_start_step(
                 np.asarray(msg.ranges, dtype=np.float64),
                 float(msg.angle_min),
@@ -284,7 +274,7 @@ class RosbagDataset(Dataset):
         poses: list[tuple[float, float, float]] = []
         base_frame = ""
         for connection, bag_time, raw in bag.messages(connections=connections):
-            msg = bag.deserialize(raw, connection.msgtype)
+            msg: Any = bag.deserialize(raw, connection.msgtype)
             p = msg.pose.pose
             times.append(_stamp(msg.header, bag_time))
             poses.append((p.position.x, p.position.y, _yaw(p.orientation)))
@@ -317,7 +307,7 @@ class RosbagDataset(Dataset):
                     "give base_to_laser=[x, y, yaw]"
                 )
             parent, offset = parents[frame]
-            pose = _compose(offset, pose)
+            pose = compose(offset, pose)
             frame = parent
             if frame in seen:
                 raise self._fail(f"TF frames form a cycle through {frame!r}")
@@ -334,7 +324,8 @@ class RosbagDataset(Dataset):
             if not connections:
                 continue
             for connection, _bag_time, raw in bag.messages(connections=connections):
-                for transform in bag.deserialize(raw, connection.msgtype).transforms:
+                tf: Any = bag.deserialize(raw, connection.msgtype)
+                for transform in tf.transforms:
                     child = _frame(transform.child_frame_id)
                     if child in parents:
                         continue
@@ -375,7 +366,7 @@ def read_person_labels(path: str | Path, topic: str = "/ground_truth_people_trac
             if not connections:
                 raise LogFormatError(path, None, f"no topic {topic!r} with person labels")
             for connection, bag_time, raw in bag.messages(connections=connections):
-                msg = bag.deserialize(raw, connection.msgtype)
+                msg: Any = bag.deserialize(raw, connection.msgtype)
                 try:
                     position = msg.pose.position
                     label = PersonLabel(bag_time * 1e-9, int(msg.id), float(position.x), float(position.y))

@@ -62,6 +62,58 @@ class Scan:
         angles = start_angle + angle_step * np.arange(ranges.size, dtype=np.float64)
         return cls(ranges=ranges, angles=angles, **kwargs)  # type: ignore[arg-type]
 
+    @classmethod
+    def from_laserscan(
+        cls,
+        msg: object,
+        pose: np.ndarray | None = None,
+        *,
+        odometry: np.ndarray | None = None,
+        stamp: float | None = None,
+        origin: str = "",
+    ) -> Scan:
+        """A scan from anything shaped like a ``sensor_msgs/LaserScan`` message: an rclpy or
+        rospy message, a ``rosbags`` one, or a plain object with the same fields.
+
+        Read are ``ranges``, ``angle_min``, ``angle_increment``, ``range_min``, ``range_max``
+        and ``header.stamp`` (``sec`` + ``nanosec`` as in ROS 2, ``secs`` + ``nsecs`` as in
+        ROS 1, or a number of seconds); ``stamp`` (seconds) replaces the header's. Beam i
+        points at ``angle_min + i * angle_increment``. ``pose`` is the laser's pose
+        ``[x, y, theta]`` (None: unknown, as :class:`~dynslam.slam.Slam` takes it), and
+        ``odometry`` the robot's. A missing field raises :class:`DynslamError` naming it.
+        """
+        what = type(msg).__name__
+
+        def field_of(obj: object, name: str, path: str) -> object:
+            try:
+                return getattr(obj, name)
+            except AttributeError:
+                raise _core.DynslamError(
+                    f"{what} has no {path} (expected a sensor_msgs/LaserScan)"
+                ) from None
+
+        def number(name: str) -> float:
+            value = field_of(msg, name, name)
+            try:
+                return float(value)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                raise _core.DynslamError(f"{what}.{name}: not a number: {value!r}") from None
+
+        ranges = np.asarray(field_of(msg, "ranges", "ranges"), dtype=np.float64).reshape(-1)
+        if stamp is None:
+            stamp = _stamp_seconds(field_of(field_of(msg, "header", "header"), "stamp", "header.stamp"), what)
+        return cls.from_start_step(
+            ranges,
+            number("angle_min"),
+            number("angle_increment"),
+            stamp=float(stamp),
+            range_min=number("range_min"),
+            range_max=number("range_max"),
+            pose=pose,
+            odometry=odometry,
+            origin=origin,
+        )
+
     def __len__(self) -> int:
         return int(self.ranges.size)
 
@@ -97,3 +149,16 @@ class Scan:
             self.ranges, self.angles, [float(v) for v in use], self.range_min, self.range_max
         )
         return points
+
+
+def _stamp_seconds(stamp: object, what: str) -> float:
+    """Seconds of a ROS 2 (``sec``/``nanosec``) or ROS 1 (``secs``/``nsecs``) time, or a number."""
+    for whole, part in (("sec", "nanosec"), ("secs", "nsecs")):
+        if hasattr(stamp, whole) and hasattr(stamp, part):
+            return int(getattr(stamp, whole)) + int(getattr(stamp, part)) * 1e-9
+    try:
+        return float(stamp)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise _core.DynslamError(
+            f"{what}.header.stamp: expected sec and nanosec (or secs and nsecs), got {stamp!r}"
+        ) from None

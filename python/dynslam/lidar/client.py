@@ -479,7 +479,7 @@ class LdOemClient:
         f = self._request(P.GET_FUNCTION, sector)
         return SectorFunction(f.word(2), f.word(4), f.word(6))
 
-    def _trans(self, target: int, speed: int = 0) -> None:
+    def _trans(self, target: SensorMode, speed: int = 0) -> None:
         service = _TRANS[target]
         params = (speed,) if target == SensorMode.ROTATE else ()
         f = self._request(service, *params)
@@ -487,7 +487,8 @@ class LdOemClient:
         name = _NAMES[service]
         if sensor != target:
             code = f.word(6) if len(f.payload) >= 8 else None
-            why = P.TRANS_MEASURE_CODES.get(code, f"code {code}") if target == SensorMode.MEASURE else f"code {code}"
+            why = (P.TRANS_MEASURE_CODES.get(code, f"code {code}")
+                   if code is not None and target == SensorMode.MEASURE else f"code {code}")
             raise LidarDeviceError(
                 f"ld-oem {self.host}:{self.port}: {name} left the sensor in mode {sensor!r} ({why})"
             )
@@ -497,7 +498,7 @@ class LdOemClient:
     def _cancel(self) -> None:
         self._note_status(self._request(P.CANCEL_PROFILE))
 
-    def _set_mode(self, target: int, speed: int = 0) -> None:
+    def _set_mode(self, target: SensorMode, speed: int = 0) -> None:
         """Moves the sensor to ``target`` following the mode rule (through ROTATE, cancelling
         a stream before leaving MEASURE)."""
         mode = self.sensor_mode

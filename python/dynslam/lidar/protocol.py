@@ -318,7 +318,7 @@ class Frame:
     def is_error_reply(self) -> bool:
         """The emulator's (and tolerated) error reply: ``(code|0x80) sub FF FF err``."""
         p = self.payload
-        return len(p) == 6 and p[0] & REPLY_BIT and p[2] == 0xFF and p[3] == 0xFF
+        return len(p) == 6 and bool(p[0] & REPLY_BIT) and p[2] == 0xFF and p[3] == 0xFF
 
     @property
     def is_profile(self) -> bool:

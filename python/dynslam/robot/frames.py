@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import ClassVar, Union
 
 from dynslam.errors import DynslamError
+from dynslam.geometry import wrap
 
 __all__ = [
     "MAX_FRAME_BYTES",
@@ -226,10 +227,6 @@ def _u32(value: int, name: str) -> int:
     return int(value)
 
 
-def _wrap(theta: float) -> float:
-    return math.atan2(math.sin(theta), math.cos(theta))
-
-
 _V = 1000.0  # m/s -> mm/s, rad/s -> mrad/s
 _ANGLE = 10000.0  # rad -> 1e-4 rad
 _WP = 100.0  # m -> cm
@@ -305,7 +302,7 @@ class Waypoints:
             if has_theta:
                 theta = p[2] if len(p) > 2 else None
                 out += struct.pack("<h", _NO_THETA if theta is None
-                                   else _i16(_wrap(theta), _ANGLE, f"points[{i}].theta"))
+                                   else _i16(float(wrap(theta)), _ANGLE, f"points[{i}].theta"))
         return bytes(out)
 
     @classmethod
@@ -439,7 +436,7 @@ class Status:
             raise FrameError(f"last_type = {self.last_type} is not a u8", "range")
         return self._S.pack(
             _u32(self.in_reply_to, "in_reply_to"), _i32(self.x, _POSE, "x"),
-            _i32(self.y, _POSE, "y"), _i16(_wrap(self.theta), _ANGLE, "theta"),
+            _i32(self.y, _POSE, "y"), _i16(float(wrap(self.theta)), _ANGLE, "theta"),
             _i16(self.vx, _V, "vx"), _i16(self.vy, _V, "vy"), _i16(self.omega, _V, "omega"),
             int(self.mode), battery, _u32(self.last_counter, "last_counter"), self.last_type,
             int(bool(self.watchdog_stopped)), min(int(self.waypoints_left), 255))
@@ -540,9 +537,9 @@ class SessionReset:
 
 Message = Union[Velocity, Waypoints, Stop, StatusRequest, Heartbeat, Ack, Status, JoinRequest,
                 JoinAccept, SessionReset]
-_TYPES: dict[int, type] = {cls.TYPE: cls for cls in
-                           (Velocity, Waypoints, Stop, StatusRequest, Heartbeat, Ack, Status,
-                            JoinRequest, JoinAccept, SessionReset)}
+_TYPES: dict[int, type[Message]] = {cls.TYPE: cls for cls in
+                                    (Velocity, Waypoints, Stop, StatusRequest, Heartbeat, Ack,
+                                     Status, JoinRequest, JoinAccept, SessionReset)}
 #: Payload size per type: (min, max).
 _SIZES: dict[int, tuple[int, int]] = {
     Velocity.TYPE: (6, 6), Waypoints.TYPE: (4, MAX_PAYLOAD_BYTES), Stop.TYPE: (0, 0),
@@ -559,7 +556,7 @@ HANDSHAKE_TYPES = frozenset({JoinRequest.TYPE, JoinAccept.TYPE, SessionReset.TYP
 KeySource = Union[bytes, Callable[[int], Sequence[bytes]]]
 
 
-def message_types() -> dict[int, type]:
+def message_types() -> dict[int, type[Message]]:
     """Type byte -> message class."""
     return dict(_TYPES)
 

@@ -282,7 +282,7 @@ class CommandLink:
                     return p
             return self._enqueue(msg)
 
-    def send_waypoints(self, points: Iterable[Sequence[float | None]],
+    def send_waypoints(self, points: Iterable[Sequence[float] | tuple[float, float, float | None]],
                        path_id: int | None = None) -> list[Pending]:
         """Send a path of (x, y) or (x, y, theta) points (world/odometry frame of the robot's
         pose; theta ``None``: any heading), split into as many frames as it needs (9 points a

@@ -279,6 +279,8 @@ def parse_url(url: str) -> tuple[str, str | None, SideConfig]:
 class LoraSimSerial(SerialBase):
     """pyserial port for ``lorasim://`` URLs (see the module's documentation)."""
 
+    is_open: bool  # SerialBase's, which pyserial leaves untyped
+
     def __init__(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003
         self._channel: Channel | None = None
         self.side: str | None = None

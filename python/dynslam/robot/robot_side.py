@@ -41,6 +41,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+from dynslam.geometry import rotate, wrap
 from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
 from dynslam.robot.frames import (
     HANDSHAKE_TYPES,
@@ -105,10 +106,6 @@ class RobotStats:
     #: JoinAccepts and SessionResets not sent because one had just been (see
     #: ``handshake_reply_interval_s``)
     handshake_replies_limited: int = 0
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 class RobotEndpoint:
@@ -389,9 +386,8 @@ class RobotEndpoint:
         if self.mode == Mode.VELOCITY:
             return self.setpoint
         if self.mode == Mode.WAYPOINTS:
-            c, s = math.cos(self.pose[2]), math.sin(self.pose[2])
-            wx, wy = self._out_world
-            return Twist(c * wx + s * wy, -s * wx + c * wy, 0.0)
+            vx, vy = rotate(-self.pose[2], self._out_world)
+            return Twist(float(vx), float(vy), 0.0)
         return ZERO
 
     def _reply(self, msg: Message, now: float) -> None:
@@ -442,7 +438,7 @@ class RobotEndpoint:
         while self.path_index < len(path):
             wx, wy, wth = path[self.path_index]
             d = math.hypot(wx - x, wy - y)
-            heading_ok = wth is None or abs(_wrap(wth - th)) <= self.heading_tolerance
+            heading_ok = wth is None or abs(float(wrap(wth - th))) <= self.heading_tolerance
             halted = out_speed <= self.max_accel * max(dt, 1e-3) + 1e-9
             if d <= self.position_tolerance and heading_ok and \
                     (halted or not stop_point(self.path_index)):
@@ -483,9 +479,9 @@ class RobotEndpoint:
         self._out_time = now
         omega = 0.0
         if wth is not None:
-            omega = max(-self.max_omega, min(self.max_omega, 2.0 * _wrap(wth - th)))
-        c, s = math.cos(th), math.sin(th)
-        return Twist(c * target[0] + s * target[1], -s * target[0] + c * target[1], omega)
+            omega = max(-self.max_omega, min(self.max_omega, 2.0 * float(wrap(wth - th))))
+        vx, vy = rotate(-th, target)
+        return Twist(float(vx), float(vy), omega)
 
     # -- optional thread ---------------------------------------------------------------------------
 
