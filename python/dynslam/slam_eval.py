@@ -52,6 +52,7 @@ __all__ = [
     "FR079_OFFSET",
     "RelationErrors",
     "absolute_trajectory_error",
+    "check_trajectory",
     "evaluate_files",
     "read_poses",
     "read_relations",
@@ -152,7 +153,7 @@ def write_poses(path: str | PathLike[str], stamps: np.ndarray, poses: np.ndarray
     ``stamps`` (n,) must be finite and non-decreasing and ``poses`` (n, 3) finite, else
     :class:`~dynslam.errors.DynslamError`; nothing is written then.
     """
-    stamps, poses = _check_trajectory(stamps, poses)
+    stamps, poses = check_trajectory(stamps, poses)
     lines = ["# stamp x y theta\n"]
     lines += [
         f"{s!r} {x!r} {y!r} {t!r}\n"
@@ -172,7 +173,9 @@ def read_relations(path: str | PathLike[str]) -> np.ndarray:
     return table
 
 
-def _check_trajectory(stamps: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def check_trajectory(stamps: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``stamps`` (n,) and ``poses`` (n, 3) as float arrays, finite, stamps non-decreasing; else
+    :class:`DynslamError`."""
     stamps = np.asarray(stamps, dtype=np.float64)
     poses = np.asarray(poses, dtype=np.float64)
     if stamps.ndim != 1 or poses.shape != (stamps.size, 3):
@@ -363,7 +366,7 @@ def relation_errors(
     :class:`~dynslam.errors.DynslamError` on malformed arrays (wrong shapes, non-finite values,
     stamps that decrease) or a negative or non-finite tolerance or offset.
     """
-    stamps, poses = _check_trajectory(stamps, poses)
+    stamps, poses = check_trajectory(stamps, poses)
     relations = np.asarray(relations, dtype=np.float64)
     if relations.ndim != 2 or relations.shape[1] != len(_RELATION_FIELDS):
         if relations.size == 0:

@@ -40,6 +40,7 @@ import numpy as np
 
 from dynslam.errors import DynslamError, LogFormatError
 from dynslam.geometry import between, compose, wrap
+from dynslam.slam_eval import check_trajectory
 
 __all__ = [
     "TRAJECTORY_FORMATS",
@@ -109,18 +110,6 @@ def base_poses(laser_poses: np.ndarray, offset: np.ndarray) -> np.ndarray:
     return compose(laser_poses, back).reshape(-1, 3)
 
 
-def _checked(stamps: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    stamps = np.asarray(stamps, dtype=np.float64)
-    poses = np.asarray(poses, dtype=np.float64)
-    if stamps.ndim != 1 or poses.shape != (stamps.size, 3):
-        raise DynslamError(
-            f"a trajectory needs stamps (n,) and poses (n, 3), got {stamps.shape} and {poses.shape}"
-        )
-    if not (np.isfinite(stamps).all() and np.isfinite(poses).all()):
-        raise DynslamError("a trajectory must hold finite stamps and poses")
-    return stamps, poses
-
-
 def _lines(fmt: str, stamps: np.ndarray, poses: np.ndarray) -> Iterable[str]:
     if fmt == "poses":
         yield "# stamp x y theta\n"
@@ -145,7 +134,7 @@ def write_trajectory(
     (:data:`TRAJECTORY_FORMATS`, see the module docstring) to a path or an open text stream."""
     if fmt not in TRAJECTORY_FORMATS:
         raise DynslamError(f"trajectory format {fmt!r} is not one of {', '.join(TRAJECTORY_FORMATS)}")
-    stamps, poses = _checked(stamps, poses)
+    stamps, poses = check_trajectory(stamps, poses)
     if isinstance(out, (str, Path)):
         with Path(out).open("w", encoding="utf-8") as stream:
             stream.writelines(_lines(fmt, stamps, poses))
