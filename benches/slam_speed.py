@@ -117,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         "keyframes": slam.keyframes,
         "loop_closures": slam.loop_closures,
         "unmatched_scans": unmatched,
+        "match_warnings": slam.warnings,
         "relations_matched": matched,
         "translational_mean_m": float(np.mean(trans)) if matched else math.nan,
         "translational_std_m": float(np.std(trans)) if matched else math.nan,
@@ -136,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         f"  keyframes {slam.keyframes}, loop closures {slam.loop_closures}, "
         f"unmatched scans {unmatched}"
     )
+    print(f"  match warnings {slam.warnings}")
     print(
         f"  relations {matched}: translational {summary['translational_mean_m']:.4f} ± "
         f"{summary['translational_std_m']:.4f} m, rotational {summary['rotational_mean_deg']:.3f} ± "

@@ -223,6 +223,8 @@ def _cmd_slam(args: argparse.Namespace) -> int:
     from dynslam.slam_eval import write_poses
 
     inputs = [args.log, args.footprint and Path(args.footprint)]
+    if args.max_map_cells < 1:
+        raise DynslamError(f"--max-map-cells must be at least 1, got {args.max_map_cells}")
     check_outputs([args.out], inputs)
     if args.map is not None:
         from dynslam.maps import map_file_names
@@ -238,14 +240,22 @@ def _cmd_slam(args: argparse.Namespace) -> int:
     )
     slam = run["slam"]
     stats = run["stats"]
+    if args.map is not None:
+        from dynslam.mapping import check_map_size
+
+        # Before any output and any allocation: a runaway trajectory gives an error, not an
+        # out-of-memory kill while the map is written.
+        check_map_size(slam.taken, list(run["poses"]), 0.05, args.max_map_cells)
     with replacing(args.out) as partial:
         write_poses(partial, run["stamps"], run["poses"])
+    match_warnings = slam.warnings
     summary = {
         "scans": len(run["kept"]),
         "skipped": stats.backward_stamps,
         "duplicate_stamps": stats.duplicate_stamps,
         "keyframes": slam.keyframes,
         "loop_closures": slam.loop_closures,
+        "match_warnings": match_warnings,
         "footprint_returns": stats.footprint_returns,
         "seconds": round(run["seconds"], 4),
         "realtime_factor": round(run["duration"] / run["seconds"], 3) if run["seconds"] > 0 else None,
@@ -255,15 +265,36 @@ def _cmd_slam(args: argparse.Namespace) -> int:
         from dynslam.maps import write_map_files
 
         # The scans SLAM kept, at their optimised poses: no second read of the log.
-        grid, map_stats = build_map(slam.taken, run["poses"], remove_dynamic=True)
+        grid, map_stats = build_map(
+            slam.taken, run["poses"], remove_dynamic=True, max_cells=args.max_map_cells
+        )
         files = write_map_files(args.map, grid)
         summary["map"] = {
             "files": [str(f) for f in files],
             "excluded_beams": map_stats.excluded_beams,
             "shape": list(grid.shape),
         }
+    _warn_matches(match_warnings, len(run["kept"]))
     print(json.dumps(summary))
     return 0
+
+
+#: Share of scans with match warnings above which ``slam`` says so on stderr.
+_WARN_SHARE = 0.01
+
+
+def _warn_matches(counts: dict[str, int], scans: int) -> None:
+    """One warning line when more than 1 % of the scans could not be matched reliably."""
+    total = counts.get("total", 0)
+    if scans and total > _WARN_SHARE * scans:
+        warnings.warn(
+            f"{total} of {scans} scans could not be matched reliably "
+            f"({counts.get('under_constrained', 0)} under-constrained, {counts.get('jumps', 0)} "
+            f"jumps past the speed limits, {counts.get('unmatched', 0)} unmatched): their poses "
+            "follow the motion prior, so the path and map there are uncertain",
+            RuntimeWarning,
+            stacklevel=2,
+        )
 
 
 def _cmd_label(args: argparse.Namespace) -> int:
@@ -428,6 +459,7 @@ def _read_limit_arguments(p: argparse.ArgumentParser) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     from dynslam import __version__
+    from dynslam.mapping import DEFAULT_MAX_MAP_CELLS
     from dynslam.sim import DEFAULT_MAX_SCANS, DEFAULT_SCENARIO
 
     parser = argparse.ArgumentParser(
@@ -508,6 +540,11 @@ def _parser() -> argparse.ArgumentParser:
         "--no-log-poses",
         action="store_true",
         help="ignore the log's poses and odometry (no motion prior; for corrected CARMEN logs)",
+    )
+    p.add_argument(
+        "--max-map-cells", type=int, default=DEFAULT_MAX_MAP_CELLS, metavar="N",
+        help="refuse a --map of more than N cells of 5 cm, checked before anything is written "
+        f"(default {DEFAULT_MAX_MAP_CELLS:,}: a 316 m square)",
     )
     p.add_argument(
         "--footprint", metavar="POLYGON",

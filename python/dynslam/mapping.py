@@ -15,6 +15,7 @@ indices).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
@@ -27,10 +28,19 @@ from dynslam.datasets import Scan
 from dynslam.detection import Detector, DetectorConfig, DynamicObject
 from dynslam.errors import DynslamError
 
-__all__ = ["BBOX_MARGIN", "MapStats", "build_map", "dynamic_mask"]
+__all__ = ["BBOX_MARGIN", "DEFAULT_MAX_MAP_CELLS", "MapStats", "build_map", "check_map_size", "dynamic_mask", "map_extent"]
 
 #: Metres by which an object's bounding box is inflated to claim beams.
 BBOX_MARGIN = 0.05
+
+#: Most cells :func:`build_map` builds unless told otherwise (``dynslam slam --max-map-cells``):
+#: 40 million, a 316 m square at 5 cm. The grid holds 5 bytes a cell and writing it (PGM, PNG,
+#: XML) a few tens more, so this is about 1-2 GB at worst; the real logs need under 2 million.
+#: A map far larger almost always comes from a trajectory that ran away.
+DEFAULT_MAX_MAP_CELLS = 40_000_000
+
+#: Length to which a beam with no return clears space in the grid (its ``max_free_range``).
+_FREE_RANGE = 5.0
 
 
 @dataclass
@@ -122,6 +132,48 @@ def _dynamic_masks(
     return masks
 
 
+def map_extent(
+    scans: Sequence[Scan], poses: Sequence[np.ndarray], free_range: float = _FREE_RANGE
+) -> tuple[float, float, float, float] | None:
+    """The box ``(x_min, y_min, x_max, y_max)`` holding every laser position, return and the end of
+    every no-return beam's cleared path (``free_range`` m, at most the sensor's range) of
+    ``scans`` at ``poses``; None when there are no scans."""
+    lo = np.full(2, np.inf)
+    hi = np.full(2, -np.inf)
+    for scan, pose in zip(scans, poses):
+        r = np.asarray(scan.ranges, dtype=np.float64)
+        angles = np.asarray(scan.angles, dtype=np.float64)
+        ok = np.isfinite(angles) & ~np.isnan(r) & (r > max(float(scan.range_min), 0.0))
+        length = np.where(r >= scan.range_max, min(float(scan.range_max), free_range), r)[ok]
+        a = angles[ok] + pose[2]
+        ends = np.column_stack([pose[0] + length * np.cos(a), pose[1] + length * np.sin(a)])
+        points = np.vstack([ends, pose[None, :2]])
+        lo = np.minimum(lo, points.min(axis=0))
+        hi = np.maximum(hi, points.max(axis=0))
+    if not np.all(np.isfinite(lo)):
+        return None
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def check_map_size(
+    scans: Sequence[Scan], poses: Sequence[np.ndarray], resolution: float, max_cells: int
+) -> tuple[float, float, float, float] | None:
+    """Raises :class:`DynslamError` when the map of ``scans`` at ``poses`` would need more than
+    ``max_cells`` cells of ``resolution`` m, before anything is allocated; returns its extent."""
+    extent = map_extent(scans, poses)
+    if extent is None:
+        return None
+    width, height = extent[2] - extent[0], extent[3] - extent[1]
+    cells = (math.floor(width / resolution) + 1) * (math.floor(height / resolution) + 1)
+    if cells > max_cells:
+        raise DynslamError(
+            f"the map would be {width:,.0f} m x {height:,.0f} m, {cells:,} cells of {resolution} m, "
+            f"more than the limit of {max_cells:,} (--max-map-cells); a map this large usually "
+            f"means the trajectory ran away (see the summary's match_warnings)"
+        )
+    return extent
+
+
 def build_map(
     scans: Iterable[Scan],
     poses: Iterable[np.ndarray] | np.ndarray,
@@ -131,6 +183,7 @@ def build_map(
     detector_config: DetectorConfig | None = None,
     bounds: Sequence[float] | None = None,
     on_scan: Callable[[_core.OccupancyGrid, Scan], None] | None = None,
+    max_cells: int | None = DEFAULT_MAX_MAP_CELLS,
 ) -> tuple[_core.OccupancyGrid, MapStats]:
     """An occupancy grid of ``scans``, each integrated at the matching laser pose of ``poses``.
 
@@ -145,8 +198,12 @@ def build_map(
     ``on_scan(grid, scan)``, if given, is called after each scan is integrated (to watch the
     map as it is built, e.g. for ghosts that later scans clear again).
 
+    A growing grid is first checked to need at most ``max_cells`` cells
+    (:data:`DEFAULT_MAX_MAP_CELLS`; None for no limit but the core's 2^28), before any
+    detection or allocation (:func:`check_map_size`).
+
     Returns ``(grid, stats)``. Raises :class:`DynslamError` when the counts of scans and poses
-    differ or a pose is not three finite numbers.
+    differ, a pose is not three finite numbers, or the map would exceed ``max_cells``.
     """
     grid = (
         _core.OccupancyGrid(resolution)
@@ -155,6 +212,8 @@ def build_map(
     )
     scans = list(scans)
     poses = [_checked_pose(raw, scan) for raw, scan in _paired(scans, poses)]
+    if bounds is None and max_cells is not None:
+        check_map_size(scans, poses, resolution, max_cells)
     stats = MapStats()
     masks: list[np.ndarray | None] = [None] * len(scans)
     if remove_dynamic:

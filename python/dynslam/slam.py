@@ -59,7 +59,11 @@ class Slam:
             raise DynslamError(f"SLAM config: {e}") from e
         self._core = _core.Slam(text, "SLAM config")
         #: What the last :meth:`update` made of its scan: keyframe (index or None), matched,
-        #: score (mean likelihood of the matched points), loop_closures.
+        #: score (mean likelihood of the matched points), loop_closures, and the match's quality:
+        #: points and inliers, constraint (information along laser x, y and rotation, each in
+        #: [0, 1] per point), weakest (its smallest eigenvalue), reach (RMS range of the points),
+        #: under_constrained, jump, unmatched, and fallback (the pose is, wholly or along some
+        #: direction, the motion prior's). See :attr:`warnings`.
         self.last_update: dict[str, Any] = {}
         # The scans taken, so that the occupancy map can be built from the final poses.
         self._scans: list[Scan] = []
@@ -179,6 +183,16 @@ class Slam:
     def loop_closures(self) -> int:
         """Loop closures accepted."""
         return int(self._core.loop_closures)
+
+    @property
+    def warnings(self) -> dict[str, int]:
+        """Scans whose match could not be trusted, by reason, each scan counted once:
+        ``unmatched`` (no match at all: too few returns, nothing above the score threshold),
+        ``jumps`` (the match moved faster than ``max_speed`` / ``max_turn_rate``),
+        ``under_constrained`` (the match left a direction of the pose free: a corridor, an open
+        field; see ``min_constraint``), and their ``total``. Those scans' poses follow the
+        motion prior (odometry, else a constant velocity that fades)."""
+        return {str(k): int(v) for k, v in self._core.warnings().items()}
 
 
 def in_time_order(scans: Iterable[Scan], skipped: list[str]) -> Iterator[Scan]:

@@ -38,7 +38,8 @@ impl PySlam {
     }
 
     /// Takes one scan; returns a dict: pose (x, y, theta), keyframe (int or None), matched,
-    /// score, loop_closures.
+    /// score, loop_closures, and the match's quality: points, inliers, constraint (x, y, theta),
+    /// weakest, reach, under_constrained, jump, unmatched, fallback.
     #[pyo3(signature = (ranges, angles, stamp, range_min, range_max, odometry = None))]
     #[allow(clippy::too_many_arguments)]
     fn update<'py>(
@@ -63,6 +64,16 @@ impl PySlam {
         d.set_item("matched", out.matched)?;
         d.set_item("score", out.score)?;
         d.set_item("loop_closures", out.loop_closures)?;
+        let q = &out.quality;
+        d.set_item("points", q.points)?;
+        d.set_item("inliers", q.inliers)?;
+        d.set_item("constraint", (q.constraint[0], q.constraint[1], q.constraint[2]))?;
+        d.set_item("weakest", q.weakest)?;
+        d.set_item("reach", q.reach)?;
+        d.set_item("under_constrained", q.under_constrained)?;
+        d.set_item("jump", q.jump)?;
+        d.set_item("unmatched", q.unmatched)?;
+        d.set_item("fallback", q.fallback())?;
         Ok(d)
     }
 
@@ -111,6 +122,18 @@ impl PySlam {
     #[getter]
     fn loop_closures(&self) -> usize {
         self.inner.loop_closures()
+    }
+
+    /// Scans whose match could not be trusted, by reason: a dict of unmatched, jumps,
+    /// under_constrained and total.
+    fn warnings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let w = self.inner.warnings();
+        let d = PyDict::new(py);
+        d.set_item("unmatched", w.unmatched)?;
+        d.set_item("jumps", w.jumps)?;
+        d.set_item("under_constrained", w.under_constrained)?;
+        d.set_item("total", w.total())?;
+        Ok(d)
     }
 }
 

@@ -226,7 +226,9 @@ class Slam:
         range_max: float,
         odometry: list[float] | None = None,
     ) -> dict[str, Any]:
-        """One scan (GIL released): pose (x, y, theta), keyframe, matched, score, loop_closures."""
+        """One scan (GIL released): pose (x, y, theta), keyframe, matched, score, loop_closures,
+        and the match's quality: points, inliers, constraint (x, y, theta), weakest, reach,
+        under_constrained, jump, unmatched, fallback."""
     def finish(self) -> None: ...
     def trajectory(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """(stamps (n,), poses (n, 3)) of every scan, as estimated now."""
@@ -239,6 +241,8 @@ class Slam:
     def keyframes(self) -> int: ...
     @property
     def loop_closures(self) -> int: ...
+    def warnings(self) -> dict[str, int]:
+        """Scans whose match could not be trusted: unmatched, jumps, under_constrained, total."""
 
 def default_slam_config() -> str:
     """The Rust core's default SLAM configuration as JSON."""

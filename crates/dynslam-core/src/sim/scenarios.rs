@@ -14,6 +14,7 @@ const BUILT_IN: &[(&str, &str)] = &[
     ("glass-wall", include_str!("../../scenarios/glass-wall.toml")),
     ("static-scene", include_str!("../../scenarios/static-scene.toml")),
     ("demo-hall", include_str!("../../scenarios/demo-hall.toml")),
+    ("open-field-follow", include_str!("../../scenarios/open-field-follow.toml")),
 ];
 
 /// The scenario `dynslam sim` runs when none is named.

@@ -81,6 +81,28 @@ pub struct SlamConfig {
     pub graph_iterations: usize,
     /// Gauss-Newton iterations of the final optimisation ([`super::Slam::finish`]). Default 20.
     pub final_iterations: usize,
+    /// Least information a match must carry along a direction of the pose to be trusted along
+    /// it: the eigenvalues of the refinement's Hessian per scan point, rotation scaled by the
+    /// points' RMS range so that all three are unitless in [0, 1] (a point whose surface faces
+    /// a direction adds up to 1/n). Along weaker directions (the axis of a corridor; in an open
+    /// field, the turn-and-slide of a scan that only sees one person) the pose keeps the motion
+    /// prior's and the scan counts as under-constrained. 0 trusts every match. Default 0.01.
+    pub min_constraint: f64,
+    /// Fastest plausible motion of the laser (m/s): a match that moves it faster from the last
+    /// scan (plus [`SlamConfig::jump_slack_translation`]) is rejected for the motion prior, and
+    /// constant-velocity predictions are capped to it. Default 3.
+    pub max_speed: f64,
+    /// Fastest plausible turn (degrees/s), likewise (plus
+    /// [`SlamConfig::jump_slack_rotation`]). Default 180.
+    pub max_turn_rate: f64,
+    /// Allowance on the speed limit for stamp jitter (m per scan). Default 0.1.
+    pub jump_slack_translation: f64,
+    /// Allowance on the turn-rate limit for stamp jitter (degrees per scan). Default 5.
+    pub jump_slack_rotation: f64,
+    /// Time constant (s) with which a constant-velocity prediction fades along the directions
+    /// the matches do not constrain: with no odometry the motion there is unknown, and
+    /// extrapolating it forever lets the path run away. 0 stops at once. Default 2.
+    pub fallback_decay: f64,
 }
 
 impl Default for SlamConfig {
@@ -118,6 +140,12 @@ impl Default for SlamConfig {
             kernel_width: 3.0,
             graph_iterations: 3,
             final_iterations: 20,
+            min_constraint: 0.01,
+            max_speed: 3.0,
+            max_turn_rate: 180.0,
+            jump_slack_translation: 0.1,
+            jump_slack_rotation: 5.0,
+            fallback_decay: 2.0,
         }
     }
 }
@@ -173,6 +201,12 @@ impl SlamConfig {
         within("match_sigma_translation", self.match_sigma_translation, 0.0, 10.0, true)?;
         within("match_sigma_rotation", self.match_sigma_rotation, 0.0, 90.0, true)?;
         within("kernel_width", self.kernel_width, 0.0, 1e6, true)?;
+        within("min_constraint", self.min_constraint, 0.0, 1.0, false)?;
+        within("max_speed", self.max_speed, 0.0, 1e4, true)?;
+        within("max_turn_rate", self.max_turn_rate, 0.0, 1e6, true)?;
+        within("jump_slack_translation", self.jump_slack_translation, 0.0, 1e3, false)?;
+        within("jump_slack_rotation", self.jump_slack_rotation, 0.0, 360.0, false)?;
+        within("fallback_decay", self.fallback_decay, 0.0, 1e6, false)?;
         // A scan's map spans twice its range: keep that to a grid a few hundred MB can hold.
         if self.max_range / self.resolution > 4000.0 {
             return Err(CoreError::OutOfRange {
@@ -213,5 +247,9 @@ mod tests {
         assert!(err.to_string().contains("cfg.json") && err.to_string().contains("bogus"));
         let err = SlamConfig::from_json(r#"{"max_range": 0.05}"#, "cfg").expect_err("below min_range");
         assert!(err.to_string().contains("max_range"), "{err}");
+        for (key, bad) in [("min_constraint", "1.5"), ("max_speed", "0"), ("max_turn_rate", "-1"), ("jump_slack_translation", "-0.1"), ("fallback_decay", "-1")] {
+            let err = SlamConfig::from_json(&format!(r#"{{"{key}": {bad}}}"#), "cfg").expect_err(key);
+            assert!(err.to_string().contains(key), "{err}");
+        }
     }
 }

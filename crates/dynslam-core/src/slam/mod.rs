@@ -62,5 +62,5 @@ pub mod preprocess;
 pub mod refine;
 
 pub use config::SlamConfig;
-pub use pipeline::{ScanUpdate, Slam};
+pub use pipeline::{MatchQuality, MatchWarnings, ScanUpdate, Slam};
 pub use pose_graph::{Edge, OptimizeParams, PoseGraph};

@@ -1,6 +1,6 @@
 //! The streaming SLAM pipeline: scans in, laser poses out.
 
-use nalgebra::{Matrix3, Point2, Vector3};
+use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3, U3};
 
 use super::config::SlamConfig;
 use super::correlative::{angular_step, PriorPenalty, SearchWindow};
@@ -27,6 +27,76 @@ pub struct ScanUpdate {
     pub score: f64,
     /// Loop closures this scan added to the pose graph.
     pub loop_closures: usize,
+    /// How far the match can be trusted, and what was done when it could not.
+    pub quality: MatchQuality,
+}
+
+/// How well one scan's match constrains its pose (see [`SlamConfig::min_constraint`]).
+///
+/// The figures come from the refinement's Hessian `Σ w JᵀJ` in the scan's laser frame, divided
+/// by the number of scan points and with rotation scaled by the points' RMS range, so that each
+/// lies in [0, 1]: 1 would be every point fixing that direction on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MatchQuality {
+    /// Points matched (after thinning).
+    pub points: usize,
+    /// Of those, points within 2.5σ of a map surface.
+    pub inliers: usize,
+    /// Information along the laser's x (forward), y (left) and rotation, each with the other two
+    /// free (the inverse of the diagonal of the inverse, every direction given a floor of 1e-4
+    /// first): a corridor along x has a small first figure. All 0 when unmatched.
+    pub constraint: [f64; 3],
+    /// Smallest eigenvalue of that information: the weakest direction of the match, whatever
+    /// mix of axes it is (0 when unmatched).
+    pub weakest: f64,
+    /// RMS range of the points (m), the length that scales rotation.
+    pub reach: f64,
+    /// The match left a direction under-constrained (an eigenvalue below
+    /// [`SlamConfig::min_constraint`], or fewer inliers than [`SlamConfig::min_points`]): along
+    /// it the pose is the motion prior's.
+    pub under_constrained: bool,
+    /// The match moved the laser faster than [`SlamConfig::max_speed`] or
+    /// [`SlamConfig::max_turn_rate`] allow: it was rejected for the motion prior.
+    pub jump: bool,
+    /// A scan after the first that could not be matched at all (too few returns, no map yet,
+    /// nothing above [`SlamConfig::min_match_score`]): its pose is the prior.
+    pub unmatched: bool,
+}
+
+impl MatchQuality {
+    /// Whether the pose is (wholly or along some direction) the motion prior's, not the match's.
+    pub fn fallback(&self) -> bool {
+        self.under_constrained || self.jump || self.unmatched
+    }
+}
+
+/// Scans whose match could not be trusted, by reason (a scan counts once, under its first
+/// reason in this order).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MatchWarnings {
+    /// Scans after the first with no match at all.
+    pub unmatched: usize,
+    /// Matches rejected for moving faster than the limits.
+    pub jumps: usize,
+    /// Matches that left a direction under-constrained.
+    pub under_constrained: usize,
+}
+
+impl MatchWarnings {
+    /// Scans with any warning.
+    pub fn total(&self) -> usize {
+        self.unmatched + self.jumps + self.under_constrained
+    }
+
+    fn count(&mut self, q: &MatchQuality) {
+        if q.unmatched {
+            self.unmatched += 1;
+        } else if q.jump {
+            self.jumps += 1;
+        } else if q.under_constrained {
+            self.under_constrained += 1;
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -70,6 +140,30 @@ pub struct Slam {
     travelled: f64,
     loop_closures: usize,
     laser_offset: Pose2,
+    warnings: MatchWarnings,
+}
+
+/// The Hessian of a match in the laser frame of its pose, per scan point (`n` of them) and with
+/// rotation scaled by `reach` (see [`MatchQuality`]); the transform from world (x, y, θ) to
+/// that frame and scale; and the Hessian's eigen-decomposition. `None` when it is not finite.
+fn information_per_point(fit: &Refined, n: usize, reach: f64) -> Option<(Matrix3<f64>, Matrix3<f64>, SymmetricEigen<f64, U3>)> {
+    let (s, co) = fit.pose.theta.sin_cos();
+    let t = Matrix3::new(co, s, 0.0, -s, co, 0.0, 0.0, 0.0, 1.0 / reach);
+    let h = t * fit.hessian * t.transpose() / n.max(1) as f64;
+    let h = (h + h.transpose()) * 0.5;
+    if !h.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let eig = h.symmetric_eigen();
+    Some((h, t, eig))
+}
+
+/// RMS range of `points` (at least 0.1 m; 1 m for none).
+fn rms_reach(points: &[Point2<f64>]) -> f64 {
+    if points.is_empty() {
+        return 1.0;
+    }
+    (points.iter().map(|p| p.coords.norm_squared()).sum::<f64>() / points.len() as f64).sqrt().max(0.1)
 }
 
 /// A submap follows the pose graph by moving its frame while its keyframes' poses relative to
@@ -77,6 +171,9 @@ pub struct Slam {
 const FOLLOW_TRANSLATION: f64 = 0.01;
 /// ... and this (rad, 0.1°); beyond, it is rebuilt.
 const FOLLOW_ROTATION: f64 = 0.0017;
+/// Information added to every direction before [`MatchQuality::constraint`] is taken (and taken
+/// off after).
+const CONSTRAINT_FLOOR: f64 = 1e-4;
 /// Loop-closure submaps kept for reuse.
 const CHAIN_CACHE: usize = 6;
 
@@ -157,6 +254,7 @@ impl Slam {
             last_odometry: None,
             travelled: 0.0,
             loop_closures: 0,
+            warnings: MatchWarnings::default(),
         })
     }
 
@@ -178,6 +276,11 @@ impl Slam {
     /// Loop closures accepted so far.
     pub fn loop_closures(&self) -> usize {
         self.loop_closures
+    }
+
+    /// Scans whose match could not be trusted so far, by reason.
+    pub fn warnings(&self) -> MatchWarnings {
+        self.warnings
     }
 
     /// The pose graph (keyframe poses and constraints).
@@ -246,17 +349,22 @@ impl Slam {
             let params = self.front_end_params(&match_points);
             matched = sub.map.match_scan(&match_points, prior, &params);
         }
-        let pose = matched.map_or(prior, |m| m.pose);
+        let (pose, quality, dropped) = self.judge(prior, matched.as_ref(), &match_points, dt, index);
         let pose = Pose2::new(pose.x, pose.y, wrap_angle(pose.theta));
+        // A rejected match gives the scan neither a say in the map's edge nor in the motion.
+        if quality.jump || quality.under_constrained && dropped.len() == 3 {
+            matched = None;
+        }
 
         // Motion state for the next prediction.
         let delta = between(&self.last_pose, &pose);
         if index > 0 {
             self.travelled += (delta.x * delta.x + delta.y * delta.y).sqrt();
             if dt > 0.0 {
-                self.velocity = Some((delta, dt));
+                self.velocity = Some((self.faded(delta, &dropped, quality.reach, dt), dt));
             }
         }
+        self.warnings.count(&quality);
         self.last_pose = pose;
         self.last_stamp = Some(stamp);
         if let Some(o) = odometry {
@@ -306,6 +414,7 @@ impl Slam {
             matched: matched.is_some(),
             score: matched.map_or(0.0, |m| m.score),
             loop_closures: closures,
+            quality,
         })
     }
 
@@ -341,10 +450,92 @@ impl Slam {
                 // Constant velocity, scaled to this scan's interval (capped: after a long gap the
                 // robot has more likely stopped than kept going).
                 let s = (dt / span).min(3.0);
-                self.last_pose.compose(&Pose2::new(delta.x * s, delta.y * s, delta.theta * s))
+                // Never faster than the limits: a prediction beyond them is no better than a
+                // jump the matcher made.
+                let (c, _) = self.limits(dt);
+                let t = (delta.x * delta.x + delta.y * delta.y).sqrt() * s;
+                let k = if t > c.0 { s * c.0 / t } else { s };
+                let r = (delta.theta * s).clamp(-c.1, c.1);
+                self.last_pose.compose(&Pose2::new(delta.x * k, delta.y * k, r))
             }
             _ => self.last_pose,
         }
+    }
+
+    /// Most translation (m) and rotation (rad) between scans `dt` apart that the speed limits
+    /// allow, without and with the slack for stamp jitter: ((bare), (with slack)).
+    fn limits(&self, dt: f64) -> ((f64, f64), (f64, f64)) {
+        let c = &self.config;
+        let bare = (c.max_speed * dt, c.max_turn_rate.to_radians() * dt);
+        (bare, (bare.0 + c.jump_slack_translation, bare.1 + c.jump_slack_rotation.to_radians()))
+    }
+
+    /// The pose of a scan from its prior and its match, with the match's quality; also the
+    /// directions (unit vectors in the laser frame's (x, y, θ·reach)) along which the pose is
+    /// the prior's.
+    fn judge(&self, prior: Pose2, fit: Option<&Refined>, points: &[Point2<f64>], dt: f64, index: usize) -> (Pose2, MatchQuality, Vec<Vector3<f64>>) {
+        let c = &self.config;
+        let all = || vec![Vector3::x(), Vector3::y(), Vector3::z()];
+        let reach = rms_reach(points);
+        let mut q = MatchQuality { points: points.len(), reach, ..MatchQuality::default() };
+        let Some(fit) = fit else {
+            q.unmatched = index > 0;
+            return (prior, q, all());
+        };
+        q.inliers = fit.inliers;
+        let Some((h, t, eig)) = information_per_point(fit, points.len(), reach) else {
+            q.under_constrained = true;
+            return (prior, q, all());
+        };
+        let (s, co) = fit.pose.theta.sin_cos();
+        // A floor on every direction keeps a free axis's slight coupling to the others (the
+        // field's normals are never exactly square to it) from hiding how well they are fixed.
+        if let Some(inv) = (h + Matrix3::identity() * CONSTRAINT_FLOOR).try_inverse() {
+            q.constraint = [0, 1, 2].map(|k| if inv[(k, k)] > 0.0 { (1.0 / inv[(k, k)] - CONSTRAINT_FLOOR).clamp(0.0, 1.0) } else { 0.0 });
+        }
+        q.weakest = eig.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min).max(0.0);
+        // The match's correction to the prior, in the same frame and scale.
+        let world = Vector3::new(fit.pose.x - prior.x, fit.pose.y - prior.y, wrap_angle(fit.pose.theta - prior.theta));
+        let delta = t * world;
+        let mut dropped = Vec::new();
+        let mut kept = Vector3::zeros();
+        for k in 0..3 {
+            let v: Vector3<f64> = eig.eigenvectors.column(k).into_owned();
+            if c.min_constraint > 0.0 && (fit.inliers < c.min_points || eig.eigenvalues[k] < c.min_constraint) {
+                dropped.push(v);
+            } else {
+                kept += v * v.dot(&delta);
+            }
+        }
+        q.under_constrained = !dropped.is_empty();
+        // Back to the world: the inverse of `t`.
+        let back = Vector3::new(co * kept.x - s * kept.y, s * kept.x + co * kept.y, kept.z * reach);
+        let pose = if dropped.is_empty() { fit.pose } else { Pose2::new(prior.x + back.x, prior.y + back.y, prior.theta + back.z) };
+        if index > 0 {
+            let step = between(&self.last_pose, &pose);
+            let (_, (lin, ang)) = self.limits(dt);
+            if (step.x * step.x + step.y * step.y).sqrt() > lin || wrap_angle(step.theta).abs() > ang {
+                q.jump = true;
+                return (prior, q, all());
+            }
+        }
+        (pose, q, dropped)
+    }
+
+    /// The motion `delta` (in the last pose's frame) kept for the next constant-velocity
+    /// prediction: along the `dropped` directions, which no match measured, it fades with
+    /// [`SlamConfig::fallback_decay`].
+    fn faded(&self, delta: Pose2, dropped: &[Vector3<f64>], reach: f64, dt: f64) -> Pose2 {
+        if dropped.is_empty() {
+            return delta;
+        }
+        let tau = self.config.fallback_decay;
+        let keep = if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
+        let mut v = Vector3::new(delta.x, delta.y, delta.theta * reach);
+        for d in dropped {
+            v -= d * (d.dot(&v) * (1.0 - keep));
+        }
+        Pose2::new(v.x, v.y, v.z / reach)
     }
 
     fn front_end_params(&self, points: &[Point2<f64>]) -> MatchParams {
@@ -453,6 +644,14 @@ impl Slam {
             };
             if fit.score < c.loop_min_score {
                 continue;
+            }
+            // A closure from a scan that leaves a direction free (an open field, a corridor) is
+            // as likely wrong as the front end's match would be.
+            if c.min_constraint > 0.0 {
+                let weakest = information_per_point(&fit, scan.len(), rms_reach(scan)).map_or(0.0, |(_, _, e)| e.eigenvalues.min());
+                if fit.inliers < c.min_points || weakest < c.min_constraint {
+                    continue;
+                }
             }
             // The constraint is to the candidate keyframe nearest the match.
             let j = members.iter().copied().min_by(|&a, &b| (positions[a] - fit.pose.position()).norm().total_cmp(&(positions[b] - fit.pose.position()).norm())).unwrap_or(j);
@@ -615,5 +814,126 @@ mod tests {
         let out = slam.update(&[3.0; 90], &angles, lim, 0.1, None).expect("valid");
         assert_eq!(out.keyframe, Some(0));
         assert_eq!(slam.trajectory().len(), 2);
+    }
+
+    /// The settings before the match-quality check: every match trusted, no speed limits.
+    fn trusting() -> SlamConfig {
+        SlamConfig { min_constraint: 0.0, max_speed: 1e4, max_turn_rate: 1e6, ..SlamConfig::default() }
+    }
+
+    /// (largest step between scans, steps over 0.5 m, warnings) of SLAM without odometry.
+    fn open_field(config: SlamConfig) -> (f64, usize, MatchWarnings) {
+        let mut sim = Simulator::new(scenarios::get("open-field-follow").expect("built in"), 1).expect("sim");
+        let mut slam = Slam::new(config).expect("valid");
+        let lim = limits(&sim);
+        let angles = sim.angles().to_vec();
+        while let Some(scan) = sim.next_scan() {
+            slam.update(&scan.ranges, &angles, lim, scan.stamp, None).expect("valid scan");
+        }
+        slam.finish().expect("solves");
+        let traj = slam.trajectory();
+        let steps: Vec<f64> = traj.windows(2).map(|w| (w[1].1.position() - w[0].1.position()).norm()).collect();
+        assert!(traj.iter().all(|(_, p)| p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()));
+        (steps.iter().copied().fold(0.0, f64::max), steps.iter().filter(|&&d| d > 0.5).count(), slam.warnings())
+    }
+
+    #[test]
+    fn an_open_field_behind_a_walker_is_flagged_and_stays_within_the_limits() {
+        // The walker's legs alone make matches that move the sensor by metres between scans.
+        let (max_step, fast, warnings) = open_field(trusting());
+        eprintln!("trusting every match: largest step {max_step:.2} m, {fast} steps over 0.5 m, {warnings:?}");
+        assert!(max_step > 1.0 && fast >= 3, "largest step {max_step} m, {fast} steps over 0.5 m");
+        assert_eq!(warnings.under_constrained + warnings.jumps, 0);
+        let cfg = SlamConfig::default();
+        let (max_step, fast, warnings) = open_field(cfg.clone());
+        eprintln!("with the check: largest step {max_step:.2} m, {fast} steps over 0.5 m, {warnings:?}");
+        // 10 Hz: a scan may move the laser max_speed / 10 plus the slack.
+        assert!(max_step <= cfg.max_speed * 0.1 + cfg.jump_slack_translation + 1e-9, "largest step {max_step} m");
+        assert!(warnings.under_constrained > 0 && warnings.total() > 900, "{warnings:?}");
+    }
+
+    /// Two parallel walls along world x, and a scan of them seen from `pose` (x from -4 to 4).
+    fn corridor() -> (LocalMap, Vec<Point2<f64>>, Pose2) {
+        let walls: Vec<Segment> = vec![(Point2::new(-20.0, 1.0), Point2::new(20.0, 1.0)), (Point2::new(-20.0, -1.2), Point2::new(20.0, -1.2))];
+        let map = LocalMap::build(&walls, Pose2::default(), 0.05, 0.06, 0.3, 0.0);
+        let truth = Pose2::new(0.3, 0.05, 0.0);
+        let inv = truth.isometry().inverse();
+        let mut points = Vec::new();
+        for (a, b) in &walls {
+            for i in 0..=80 {
+                let x = -4.0 + 0.1 * i as f64 + 0.013 * (i % 3) as f64;
+                let y = a.y + (b.y - a.y) * (x - a.x) / (b.x - a.x);
+                points.push(inv * Point2::new(truth.x + x, y));
+            }
+        }
+        (map, points, truth)
+    }
+
+    #[test]
+    fn a_corridor_keeps_the_prior_along_its_axis_and_the_match_across_it() {
+        let (map, points, truth) = corridor();
+        let mut slam = Slam::new(SlamConfig::default()).expect("valid");
+        let prior = Pose2::new(truth.x + 0.2, truth.y - 0.06, 0.02);
+        slam.last_pose = prior;
+        let fit = map.match_scan(&points, prior, &slam.front_end_params(&points)).expect("a match");
+        let (pose, q, dropped) = slam.judge(prior, Some(&fit), &points, 0.1, 1);
+        assert!(q.under_constrained && !q.jump && !q.unmatched && q.fallback(), "{q:?}");
+        assert_eq!(dropped.len(), 1, "{dropped:?}");
+        assert!(q.constraint[0] < 0.01 && q.constraint[1] > 0.1 && q.constraint[2] > 0.01, "{q:?}");
+        assert!(q.weakest < 0.01 && q.inliers == points.len(), "{q:?}");
+        // Along the corridor the prior, across it and in heading the walls.
+        assert!((pose.x - prior.x).abs() < 0.01, "{pose:?}");
+        assert!((pose.y - truth.y).abs() < 0.01 && pose.theta.abs() < 0.2f64.to_radians(), "{pose:?}");
+        // Without the check the free axis is wherever the refinement left it.
+        let trusting = Slam { config: trusting(), ..slam.clone() };
+        let (_, q, dropped) = trusting.judge(prior, Some(&fit), &points, 0.1, 1);
+        assert!(!q.under_constrained && dropped.is_empty());
+    }
+
+    #[test]
+    fn a_match_faster_than_the_limits_is_rejected_for_the_prior() {
+        let mut slam = Slam::new(SlamConfig::default()).expect("valid");
+        slam.last_pose = Pose2::new(1.0, 2.0, 0.5);
+        let prior = Pose2::new(1.1, 2.0, 0.5);
+        let points: Vec<Point2<f64>> = (0..40).map(|k| Point2::new(2.0 + 0.1 * k as f64, if k % 2 == 0 { 1.0 } else { -1.0 })).collect();
+        // A fit that fixes every direction firmly.
+        let fit = |pose| Refined { pose, score: 0.9, hessian: Matrix3::identity() * 40.0, mean_residual: 1e-4, inliers: 40 };
+        // 0.2 m in 0.1 s is 2 m/s: accepted.
+        let (pose, q, dropped) = slam.judge(prior, Some(&fit(Pose2::new(1.2, 2.0, 0.5))), &points, 0.1, 5);
+        assert!(!q.fallback() && dropped.is_empty() && (pose.x - 1.2).abs() < 1e-12, "{q:?} {pose:?}");
+        // 1 m in 0.1 s is 10 m/s: the prior.
+        let (pose, q, dropped) = slam.judge(prior, Some(&fit(Pose2::new(2.0, 2.0, 0.5))), &points, 0.1, 5);
+        assert!(q.jump && q.fallback() && dropped.len() == 3 && pose == prior, "{q:?} {pose:?}");
+        // 60° in 0.1 s is 600°/s: the prior.
+        let (pose, q, _) = slam.judge(prior, Some(&fit(Pose2::new(1.1, 2.0, 0.5 + 60f64.to_radians()))), &points, 0.1, 5);
+        assert!(q.jump && pose == prior, "{q:?}");
+        // No match at all after the first scan: unmatched, counted once.
+        let (pose, q, _) = slam.judge(prior, None, &points, 0.1, 5);
+        assert!(q.unmatched && pose == prior);
+        let mut w = MatchWarnings::default();
+        w.count(&q);
+        w.count(&MatchQuality { jump: true, under_constrained: true, ..MatchQuality::default() });
+        w.count(&MatchQuality::default());
+        assert_eq!((w.unmatched, w.jumps, w.under_constrained, w.total()), (1, 1, 0, 2));
+    }
+
+    #[test]
+    fn unmeasured_motion_fades_and_predictions_keep_to_the_limits() {
+        let cfg = SlamConfig { fallback_decay: 1.0, ..SlamConfig::default() };
+        let slam = Slam::new(cfg).expect("valid");
+        let delta = Pose2::new(0.1, 0.05, 0.0);
+        let along_x = [Vector3::x()];
+        let faded = slam.faded(delta, &along_x, 2.0, 1.0);
+        assert!((faded.x - 0.1 * (-1f64).exp()).abs() < 1e-12 && (faded.y - 0.05).abs() < 1e-12, "{faded:?}");
+        assert_eq!(slam.faded(delta, &[], 2.0, 1.0), delta);
+        let stop = Slam::new(SlamConfig { fallback_decay: 0.0, ..SlamConfig::default() }).expect("valid");
+        let all = [Vector3::x(), Vector3::y(), Vector3::z()];
+        assert_eq!(stop.faded(delta, &all, 2.0, 0.1), Pose2::new(0.0, 0.0, 0.0));
+        // A constant velocity of 20 m/s is predicted at the 3 m/s limit.
+        let mut slam = Slam::new(SlamConfig::default()).expect("valid");
+        slam.records.push(Record { stamp: 0.0, keyframe: None, relative: Pose2::default() });
+        slam.velocity = Some((Pose2::new(2.0, 0.0, 3.0), 0.1));
+        let p = slam.predict(None, 0.1);
+        assert!((p.x - 0.3).abs() < 1e-9 && (p.theta - 18f64.to_radians()).abs() < 1e-9, "{p:?}");
     }
 }
