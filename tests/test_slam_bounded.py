@@ -23,7 +23,7 @@ from dynslam.mapping import DEFAULT_MAX_MAP_CELLS, build_map, check_map_size, ma
 from dynslam.slam import Slam
 
 #: The settings before the check: every match trusted, no speed limits.
-TRUSTING = {"min_constraint": 0.0, "max_speed": 1e4, "max_turn_rate": 1e6}
+TRUSTING = {"min_constraint": 0.0, "max_speed": 1e4, "max_turn_rate": 1e6, "fallback_decay": 1e6}
 
 
 @pytest.fixture(scope="module")

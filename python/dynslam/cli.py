@@ -151,12 +151,14 @@ def _footprint(args: argparse.Namespace):
 
 
 def _slam_log(
-    log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", footprint=None, limits=None
+    log: Path, *, use_poses: bool, quiet: bool, desc: str = "slam", footprint=None, limits=None,
+    keep_scans: bool = True,
 ) -> dict:
     """Runs SLAM over every scan of ``log`` (the reader drops a scan stamped at or before the one
     before it, with a warning; any scan SLAM refuses is an error naming it). Returns the SLAM
     object, the read statistics and the kept scans' indices, stamps and optimised poses, with
-    timing."""
+    timing. ``keep_scans=False`` keeps no scan (``slam`` without ``--map``: memory stays that of
+    SLAM alone)."""
     import time
 
     import numpy as np
@@ -166,9 +168,10 @@ def _slam_log(
     from dynslam.slam import Slam
 
     dataset = open_dataset(log, use_poses=use_poses, footprint=footprint, limits=limits)
-    slam = Slam()
+    slam = Slam(keep_scans=keep_scans)
     kept: list[int] = []
     first_stamp = last = None
+    first_pose = None
     t0 = time.perf_counter()
     progress = tqdm(dataset, desc=f"{desc} {dataset.name}", unit="scan", disable=quiet or None)
     for scan in progress:
@@ -180,6 +183,7 @@ def _slam_log(
             raise DynslamError(message if message.startswith(where) else f"{where}: {message}") from e
         if first_stamp is None:
             first_stamp = scan.stamp
+            first_pose = scan.pose
         last = scan.stamp
         kept.append(scan.index)
     if not kept or first_stamp is None or last is None:
@@ -188,8 +192,7 @@ def _slam_log(
     seconds = time.perf_counter() - t0
     stamps, poses = slam.trajectory_arrays()
     # The first scan SLAM took carries the log's pose already unless the log's poses were ignored.
-    first = slam.taken[0].pose if slam.taken else None
-    anchor = first if first is not None else _first_log_pose(log, limits)
+    anchor = first_pose if first_pose is not None else _first_log_pose(log, limits)
     if anchor is not None:
         # SLAM's frame starts at [0 0 0]; anchored at the log's first pose, detections, maps and
         # labels of one log share the log's frame.
@@ -237,6 +240,7 @@ def _cmd_slam(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         footprint=_footprint(args),
         limits=_read_limits(args),
+        keep_scans=args.map is not None,
     )
     slam = run["slam"]
     stats = run["stats"]

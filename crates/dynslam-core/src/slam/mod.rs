@@ -18,6 +18,16 @@
 //!    pose on the distance field, i.e. point-to-line ICP with a Cauchy kernel, to sub-cell
 //!    accuracy; its Hessian gives the match's information matrix.
 //!
+//! 5. **Trust** ([`MatchQuality`]): the refinement's Hessian, per scan point and with rotation
+//!    scaled by the points' RMS range, says how firmly the match fixes each direction of the
+//!    pose. Along a direction whose eigenvalue is below [`SlamConfig::min_constraint`] (the axis
+//!    of a corridor; in an open field where a scan holds little but a walker's legs, the turn
+//!    and slide that move a small cluster alike) the pose keeps the prior's value, and the
+//!    prior's constant velocity fades there ([`SlamConfig::fallback_decay`]). A match that would
+//!    move the laser faster than [`SlamConfig::max_speed`] or [`SlamConfig::max_turn_rate`] is
+//!    rejected for the prior, which is itself capped to those limits. Such scans are counted by
+//!    reason ([`Slam::warnings`]); loop closures are held to the same test.
+//!
 //! A scan becomes a keyframe when it is [`SlamConfig::keyframe_distance`] from the last one or
 //! has turned [`SlamConfig::keyframe_angle`]. Other scans are stored as poses relative to their
 //! keyframe, so that they move with it when the back end moves it. The local map takes each new
@@ -49,7 +59,9 @@
 //! lengths, a non-finite stamp, odometry or range limit, a stamp earlier than the previous one.
 //! Recovered, and documented on [`ScanUpdate::matched`]: a scan with too few valid returns, or
 //! whose match scores below threshold, keeps its predicted pose, and never becomes a keyframe
-//! if it has too few returns.
+//! if it has too few returns; an under-constrained or too fast match gives way to the prior
+//! (wholly or along its weak directions) and is counted in [`MatchWarnings`]. On FR079 no scan
+//! is flagged; on the simulated `open-field-follow` (86°, 5.6 m, a walker ahead) 999 of 1000.
 
 pub mod config;
 pub mod correlative;

@@ -818,7 +818,7 @@ mod tests {
 
     /// The settings before the match-quality check: every match trusted, no speed limits.
     fn trusting() -> SlamConfig {
-        SlamConfig { min_constraint: 0.0, max_speed: 1e4, max_turn_rate: 1e6, ..SlamConfig::default() }
+        SlamConfig { min_constraint: 0.0, max_speed: 1e4, max_turn_rate: 1e6, fallback_decay: 1e6, ..SlamConfig::default() }
     }
 
     /// (largest step between scans, steps over 0.5 m, warnings) of SLAM without odometry.

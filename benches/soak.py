@@ -1,0 +1,196 @@
+"""Soak bench for SLAM: hours of simulated driving around one loop, memory and time per scan.
+
+    python benches/soak.py [--scans 36000] [--every 1000] [--speed 1.0] [--keep-scans]
+                           [--walker] [--config JSON] [--json OUT|-]
+
+The simulator drives a 360° lidar (the default SICK LD-OEM model: 720 beams, 10 Hz, realistic
+noise) around a 25 m loop (a rounded rectangle around a central block in an 11 m x 7.5 m room
+with pillars and shelves), lap after lap, for ``--scans`` scans (36,000 = one hour at 10 Hz),
+and feeds every scan to :class:`dynslam.slam.Slam` without odometry, as ``dynslam slam
+--no-log-poses`` does; ``keep_scans`` is off unless ``--keep-scans`` (a robot running for hours
+builds its map incrementally). Every ``--every`` scans it prints the process's resident memory
+(VmRSS), the median and 95th percentile milliseconds per scan of SLAM alone over those scans
+(the simulator is timed apart), keyframes, loop closures, match warnings and the laps driven.
+
+At the end: RSS growth per 1000 scans after the first lap (least squares over the reports) and
+how flat the p95 is (largest over smallest report after the first lap). The issue's targets:
+growth under 1 MB per 1000 scans, p95 flat within 20 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dynslam import _core
+from dynslam.sim import to_scan
+from dynslam.slam import Slam
+
+#: The loop the sensor drives: a rounded rectangle of 8.7 m x 4.5 m, corners of radius 0.8 m:
+#: 25.0 m a lap.
+LOOP_W, LOOP_H, CORNER = 8.7, 4.5, 0.8
+
+
+def loop_waypoints() -> list[tuple[float, float]]:
+    """One lap of waypoints, counter-clockwise from the middle of the bottom side."""
+    w, h, r = LOOP_W / 2, LOOP_H / 2, CORNER
+    pts: list[tuple[float, float]] = [(0.0, -h)]
+    for cx, cy, a0 in ((w - r, -h + r, -90.0), (w - r, h - r, 0.0), (-w + r, h - r, 90.0), (-w + r, -h + r, 180.0)):
+        for k in range(4):
+            a = math.radians(a0 + 30.0 * k)
+            pts.append((cx + r * math.cos(a), cy + r * math.sin(a)))
+    return pts
+
+
+def loop_length() -> float:
+    w, h, r = LOOP_W, LOOP_H, CORNER
+    return 2 * (w - 2 * r) + 2 * (h - 2 * r) + 2 * math.pi * r
+
+
+def world_toml(laps: int, speed: float, walker: bool) -> str:
+    lap = loop_waypoints()
+    path = lap * laps + [lap[0]]
+    fmt = ", ".join(f"[{x:.4f}, {y:.4f}]" for x, y in path)
+    mover = (
+        """
+[[movers]]
+kind = "person"
+name = "walker"
+path = [[-4.8, 3.2], [4.8, 3.2]]
+speed = 0.8
+end = "pingpong"
+wander = 0.2
+"""
+        if walker
+        else ""
+    )
+    return f"""name = "soak-loop"
+description = "A 25 m loop around a central block, driven lap after lap"
+scans = 1
+[lidar]
+noise = "realistic"
+[sensor]
+path = [{fmt}]
+speed = {speed}
+[[walls]]
+points = [[-5.5, -3.75], [5.5, -3.75], [5.5, 3.75], [-5.5, 3.75]]
+closed = true
+[[boxes]]
+center = [0.0, 0.0]
+size = [5.0, 1.2]
+[[boxes]]
+center = [-5.2, 0.5]
+size = [0.5, 1.6]
+[[circles]]
+center = [3.0, 2.9]
+radius = 0.2
+[[circles]]
+center = [-2.0, -3.0]
+radius = 0.25
+[[boxes]]
+center = [4.6, -3.3]
+size = [1.2, 0.5]
+{mover}"""
+
+
+def rss_mb() -> float:
+    """Resident memory of this process in MB (Linux)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scans", type=int, default=36_000, help="scans to drive (36,000: 1 h at 10 Hz)")
+    ap.add_argument("--every", type=int, default=1000, help="report every N scans")
+    ap.add_argument("--speed", type=float, default=1.0, help="driving speed (m/s)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--keep-scans", action="store_true", help="Slam(keep_scans=True), as `dynslam slam` did")
+    ap.add_argument("--walker", action="store_true", help="a person walking to and fro across the loop")
+    ap.add_argument("--config", default="{}", help="JSON object of SlamConfig overrides")
+    ap.add_argument("--json", default=None, help="write the reports as JSON to a file, or - for stdout")
+    args = ap.parse_args(argv)
+    if args.scans < 1 or args.every < 1 or not args.speed > 0:
+        ap.error("--scans, --every and --speed must be positive")
+
+    lap_scans = loop_length() / args.speed * 10.0
+    laps = int(math.ceil(args.scans / lap_scans)) + 1
+    sim = _core.Simulator.from_toml(world_toml(laps, args.speed, args.walker), "soak-loop", seed=args.seed)
+    angles = np.asarray(sim.angles, dtype=np.float64)
+    slam = Slam(json.loads(args.config), keep_scans=args.keep_scans)
+    print(
+        f"soak: {args.scans} scans at 10 Hz around a {loop_length():.1f} m loop at {args.speed} m/s "
+        f"({lap_scans:.0f} scans a lap), keep_scans={args.keep_scans}, walker={args.walker}"
+    )
+    print(f"{'scans':>7} {'laps':>6} {'RSS MB':>8} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'kf':>6} {'loops':>6} {'warn':>5} {'sim s':>6}")
+    reports = []
+    times: list[float] = []
+    sim_s = 0.0
+    for k in range(1, args.scans + 1):
+        t0 = time.perf_counter()
+        s = sim.step()
+        scan = to_scan(sim, s, angles)
+        # No odometry, as `dynslam slam --no-log-poses`.
+        scan.pose = None
+        t1 = time.perf_counter()
+        slam.update(scan)
+        times.append((time.perf_counter() - t1) * 1e3)
+        sim_s += t1 - t0
+        if k % args.every == 0 or k == args.scans:
+            ms = np.asarray(times)
+            r = {
+                "scans": k,
+                "laps": k / lap_scans,
+                "rss_mb": rss_mb(),
+                "p50_ms": float(np.percentile(ms, 50)),
+                "p95_ms": float(np.percentile(ms, 95)),
+                "max_ms": float(ms.max()),
+                "keyframes": slam.keyframes,
+                "loop_closures": slam.loop_closures,
+                "warnings": slam.warnings["total"],
+            }
+            reports.append(r)
+            print(
+                f"{k:>7} {r['laps']:>6.1f} {r['rss_mb']:>8.1f} {r['p50_ms']:>7.2f} {r['p95_ms']:>7.2f} "
+                f"{r['max_ms']:>7.1f} {r['keyframes']:>6} {r['loop_closures']:>6} {r['warnings']:>5} {sim_s:>6.1f}",
+                flush=True,
+            )
+            times = []
+    t0 = time.perf_counter()
+    slam.finish()
+    finish_s = time.perf_counter() - t0
+    after = [r for r in reports if r["laps"] >= 1.0 and r["scans"] % args.every == 0]
+    growth = p95_ratio = math.nan
+    if len(after) >= 2:
+        x = np.array([r["scans"] for r in after], dtype=np.float64)
+        y = np.array([r["rss_mb"] for r in after])
+        growth = float(np.polyfit(x / 1000.0, y, 1)[0])
+        p95 = np.array([r["p95_ms"] for r in after])
+        p95_ratio = float(p95.max() / p95.min())
+    print(
+        f"after the first lap: RSS growth {growth:.2f} MB per 1000 scans (target < 1), p95 largest/"
+        f"smallest {p95_ratio:.2f} (target <= 1.2); finish() {finish_s:.1f} s"
+    )
+    if args.json:
+        text = json.dumps(
+            {"args": vars(args), "reports": reports, "rss_growth_mb_per_1000": growth,
+             "p95_ratio": p95_ratio, "finish_seconds": finish_s},
+            indent=2,
+        )
+        if args.json == "-":
+            print(text)
+        else:
+            Path(args.json).write_text(text + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
