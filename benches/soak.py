@@ -37,14 +37,34 @@ from dynslam.slam import Slam
 LOOP_W, LOOP_H, CORNER = 8.7, 4.5, 0.8
 
 
-def loop_waypoints() -> list[tuple[float, float]]:
-    """One lap of waypoints, counter-clockwise from the middle of the bottom side."""
+def loop_waypoints(spacing: float = 0.5) -> list[tuple[float, float]]:
+    """One lap of waypoints about ``spacing`` m apart, counter-clockwise from the middle of the
+    bottom side. Even spacing matters: the simulator's open paths are uniform Catmull-Rom
+    splines, which make cusps (turns of 100°+ in one scan) where long legs meet short ones."""
     w, h, r = LOOP_W / 2, LOOP_H / 2, CORNER
-    pts: list[tuple[float, float]] = [(0.0, -h)]
-    for cx, cy, a0 in ((w - r, -h + r, -90.0), (w - r, h - r, 0.0), (-w + r, h - r, 90.0), (-w + r, -h + r, 180.0)):
-        for k in range(4):
-            a = math.radians(a0 + 30.0 * k)
-            pts.append((cx + r * math.cos(a), cy + r * math.sin(a)))
+    total = loop_length()
+    n = max(8, round(total / spacing))
+    straight_x, straight_y, arc = 2 * (w - r), 2 * (h - r), math.pi * r / 2
+    # The perimeter as pieces: (length, point at distance s into the piece).
+    pieces = [
+        (straight_x / 2, lambda s: (s, -h)),
+        (arc, lambda s: (w - r + r * math.cos(-math.pi / 2 + s / r), -h + r + r * math.sin(-math.pi / 2 + s / r))),
+        (straight_y, lambda s: (w, -h + r + s)),
+        (arc, lambda s: (w - r + r * math.cos(s / r), h - r + r * math.sin(s / r))),
+        (straight_x, lambda s: (w - r - s, h)),
+        (arc, lambda s: (-w + r + r * math.cos(math.pi / 2 + s / r), h - r + r * math.sin(math.pi / 2 + s / r))),
+        (straight_y, lambda s: (-w, h - r - s)),
+        (arc, lambda s: (-w + r + r * math.cos(math.pi + s / r), -h + r + r * math.sin(math.pi + s / r))),
+        (straight_x / 2, lambda s: (-w + r + s, -h)),
+    ]
+    pts = []
+    for k in range(n):
+        s = k * total / n
+        for length, at in pieces:
+            if s <= length:
+                pts.append(at(s))
+                break
+            s -= length
     return pts
 
 
