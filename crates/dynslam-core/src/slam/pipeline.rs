@@ -531,6 +531,8 @@ impl Slam {
         }
         let tau = self.config.fallback_decay;
         let keep = if tau > 0.0 { (-dt / tau).exp() } else { 0.0 };
+        // `delta` is in the last scan's frame and `dropped` in this one's: they differ by one
+        // scan's turn, which is small next to what fading is for.
         let mut v = Vector3::new(delta.x, delta.y, delta.theta * reach);
         for d in dropped {
             v -= d * (d.dot(&v) * (1.0 - keep));
