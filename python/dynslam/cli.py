@@ -274,11 +274,13 @@ def _slam_log(
     limits=None,
     options: dict[str, Any] | None = None,
     config: dict[str, Any] | None = None,
+    keep_scans: bool = True,
 ) -> dict:
     """Runs SLAM over every scan of ``log`` (the reader drops a scan stamped at or before the one
     before it, with a warning; any scan SLAM refuses is an error naming it). Returns the SLAM
     object, the read statistics and the kept scans' indices, stamps and optimised poses, with
-    timing."""
+    timing. ``keep_scans=False`` keeps no scan (``slam`` without ``--map``: memory stays that of
+    SLAM alone)."""
     import time
 
     import numpy as np
@@ -289,9 +291,10 @@ def _slam_log(
 
     options = options or {}
     dataset = open_dataset(log, use_poses=use_poses, footprint=footprint, limits=limits, **options)
-    slam = Slam(config)
+    slam = Slam(config, keep_scans=keep_scans)
     kept: list[int] = []
     first_stamp = last = None
+    first_pose = None
     t0 = time.perf_counter()
     progress = tqdm(dataset, desc=f"{desc} {dataset.name}", unit="scan", disable=quiet or None)
     for scan in progress:
@@ -303,6 +306,7 @@ def _slam_log(
             raise DynslamError(message if message.startswith(where) else f"{where}: {message}") from e
         if first_stamp is None:
             first_stamp = scan.stamp
+            first_pose = scan.pose
         last = scan.stamp
         kept.append(scan.index)
     if not kept or first_stamp is None or last is None:
@@ -311,8 +315,7 @@ def _slam_log(
     seconds = time.perf_counter() - t0
     stamps, poses = slam.trajectory_arrays()
     # The first scan SLAM took carries the log's pose already unless the log's poses were ignored.
-    first = slam.taken[0].pose if slam.taken else None
-    anchor = first if first is not None else _first_log_pose(log, limits, options)
+    anchor = first_pose if first_pose is not None else _first_log_pose(log, limits, options)
     if anchor is not None:
         # SLAM's frame starts at [0 0 0]; anchored at the log's first pose, detections, maps and
         # labels of one log share the log's frame.
@@ -422,6 +425,8 @@ def _cmd_slam(args: argparse.Namespace) -> int:
 
     inputs = [args.log, args.footprint and Path(args.footprint), args.config]
     to_stdout = _is_stdout(args.out)
+    if args.max_map_cells < 1:
+        raise UsageError(f"--max-map-cells must be at least 1, got {args.max_map_cells}")
     check_outputs(_file_outputs(args.out), inputs)
     if args.map is not None:
         from dynslam.maps import map_file_names
@@ -444,9 +449,16 @@ def _cmd_slam(args: argparse.Namespace) -> int:
         limits=limits,
         options=options,
         config=config,
+        keep_scans=args.map is not None,
     )
     slam = run["slam"]
     stats = run["stats"]
+    if args.map is not None:
+        from dynslam.mapping import check_map_size
+
+        # Before any output and any allocation: a runaway trajectory gives an error, not an
+        # out-of-memory kill while the map is written.
+        check_map_size(slam.taken, list(run["poses"]), args.resolution, args.max_map_cells)
     poses = run["poses"]
     if offset is not None:
         if args.laser_offset is None and any(s.odometry is not None for s in slam.taken):
@@ -458,12 +470,14 @@ def _cmd_slam(args: argparse.Namespace) -> int:
     else:
         with replacing(args.out) as partial:
             write_trajectory(partial, run["stamps"], poses, args.format)
+    match_warnings = slam.warnings
     summary: dict[str, Any] = {
         "scans": len(run["kept"]),
         "skipped": stats.backward_stamps,
         "duplicate_stamps": stats.duplicate_stamps,
         "keyframes": slam.keyframes,
         "loop_closures": slam.loop_closures,
+        "match_warnings": match_warnings,
         "footprint_returns": stats.footprint_returns,
         "seconds": round(run["seconds"], 4),
         "realtime_factor": round(run["duration"] / run["seconds"], 3) if run["seconds"] > 0 else None,
@@ -477,7 +491,9 @@ def _cmd_slam(args: argparse.Namespace) -> int:
         from dynslam.maps import crop_map, write_map_files
 
         # The scans SLAM kept, at their optimised laser poses: no second read of the log.
-        grid, map_stats = build_map(slam.taken, run["poses"], resolution=args.resolution, remove_dynamic=True)
+        grid, map_stats = build_map(
+            slam.taken, run["poses"], resolution=args.resolution, remove_dynamic=True, max_cells=args.max_map_cells
+        )
         files = write_map_files(args.map, grid, args.map_formats)
         written = crop_map(grid).classes
         summary["map"] = {
@@ -488,9 +504,28 @@ def _cmd_slam(args: argparse.Namespace) -> int:
             "shape": list(written.shape),
             "unknown_share": round(float((written == -1).mean()), 4),
         }
+    _warn_matches(match_warnings, len(run["kept"]))
     # With --out -, standard output holds the trajectory: the summary goes to stderr.
     print(json.dumps(summary), file=sys.stderr if to_stdout else sys.stdout)
     return 0
+
+
+#: Share of scans with match warnings above which ``slam`` says so on stderr.
+_WARN_SHARE = 0.01
+
+
+def _warn_matches(counts: dict[str, int], scans: int) -> None:
+    """One warning line when more than 1 % of the scans could not be matched reliably."""
+    total = counts.get("total", 0)
+    if scans and total > _WARN_SHARE * scans:
+        warnings.warn(
+            f"{total} of {scans} scans could not be matched reliably "
+            f"({counts.get('under_constrained', 0)} under-constrained, {counts.get('jumps', 0)} "
+            f"jumps past the speed limits, {counts.get('unmatched', 0)} unmatched): their poses "
+            "follow the motion prior, so the path and map there are uncertain",
+            RuntimeWarning,
+            stacklevel=2,
+        )
 
 
 def _cmd_label(args: argparse.Namespace) -> int:
@@ -693,6 +728,7 @@ def _read_limit_arguments(p: argparse.ArgumentParser) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     from dynslam import __version__
+    from dynslam.mapping import DEFAULT_MAX_MAP_CELLS
     from dynslam.sim import DEFAULT_MAX_SCANS, DEFAULT_SCENARIO
 
     parser = _Parser(
@@ -822,6 +858,11 @@ def _parser() -> argparse.ArgumentParser:
         "--no-log-poses",
         action="store_true",
         help="ignore the log's poses and odometry (no motion prior; for corrected CARMEN logs)",
+    )
+    p.add_argument(
+        "--max-map-cells", type=int, default=DEFAULT_MAX_MAP_CELLS, metavar="N",
+        help="refuse a --map of more than N cells of 5 cm, checked before anything is written "
+        f"(default {DEFAULT_MAX_MAP_CELLS:,}: a 316 m square)",
     )
     p.add_argument(
         "--footprint", metavar="POLYGON",
