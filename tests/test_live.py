@@ -27,6 +27,7 @@ from dynslam.sim_robot import SimulatedRobot, run_e2e
 from dynslam.slam import Slam
 
 WORLD = Path(__file__).parent / "data" / "e2e-room.toml"
+EMPTY_WORLD = Path(__file__).parent / "data" / "e2e-empty-room.toml"
 GOAL = (2.5, -0.5)
 QUIET = {"status": False, "print_summary": False}
 
@@ -190,7 +191,9 @@ def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> No
         notes["last_heard"] = robot.endpoint.last_heard
         stop.set()
 
-    r = run_e2e(WORLD, GOAL, key_file, channel="t-silence", watchdog_s=watchdog, max_time=30.0, stop_event=stop,
+    # Nobody in the room: the planner never stops for a person, so the frames on the air when the
+    # radio falls silent are motion commands and only the watchdog can stop the robot.
+    r = run_e2e(EMPTY_WORLD, GOAL, key_file, channel="t-silence", watchdog_s=watchdog, max_time=30.0, stop_event=stop,
                 during=during, heartbeat_s=watchdog / 3, stop_timeout=1.0, **QUIET)
     assert "silence" in notes, "the robot never drove"
     truth = r.truth
