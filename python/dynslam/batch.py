@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from dynslam.config_io import read_text
+from dynslam.datasets import log_name
 from dynslam.errors import DynslamError
 
 __all__ = ["COMMANDS", "Task", "load_spec", "run_task", "run_batch", "write_table"]
@@ -131,7 +132,7 @@ def _log_inputs(entries: list[dict[str, Any]], path: Path) -> Iterator[tuple[str
         if poses not in ("log", "fixed"):
             raise DynslamError(f"{where}: poses = {poses!r}: expected 'log' or 'fixed'")
         for log in matched:
-            stem, folder = _stem(Path(log)), str(Path(log).parent)
+            stem, folder = log_name(log), str(Path(log).parent)
             for command in commands:
                 template = entry.get("truth") if command == "detect" else entry.get("relations")
                 reference = str((path.parent / template.format(stem=stem, dir=folder)).resolve()) if template else None
@@ -178,12 +179,6 @@ def _commands(entry: dict[str, Any], allowed: set[str], where: str) -> list[str]
         raise DynslamError(f"{where}: commands {bad}: expected some of {sorted(allowed)}")
     return list(commands)
 
-
-def _stem(path: Path) -> str:
-    name = path.name
-    for suffix in (".gz", ".zip"):
-        name = name.removesuffix(suffix)
-    return name.rsplit(".", 1)[0] if "." in name else name
 
 
 # --------------------------------------------------------------------------------------------
