@@ -242,6 +242,67 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    """``dynslam export``: a log (or a ``sim`` run folder) processed as ``detect`` does, written as
+    a ROS 2 bag (:mod:`dynslam.export`)."""
+    import time
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from dynslam import export
+    from dynslam.datasets import open_dataset
+    from dynslam.detection import DetectorConfig
+
+    t0 = time.perf_counter()
+    try:
+        export.bag_storage(args.out)
+    except DynslamError as error:
+        raise UsageError(f"--out {error}") from None
+    log = export.run_log(args.log)
+    poses_file = None if args.poses in ("log", "fixed", "slam") else Path(args.poses)
+    footprint_file = args.footprint and Path(args.footprint)
+    if args.max_map_cells < 1:
+        raise UsageError(f"--max-map-cells must be at least 1, got {args.max_map_cells}")
+    export.check_bag_output(args.out, [log, args.config, poses_file, footprint_file])
+    args.log = log  # a run folder's log: --topic is checked against it
+    options = _log_options(args)
+    config = DetectorConfig.from_toml(args.config) if args.config else DetectorConfig()
+    footprint = _footprint(args)
+    limits = _read_limits(args)
+    if args.poses == "slam":
+        run = _slam_log(
+            log, use_poses=not args.no_log_poses, quiet=args.quiet, desc="export slam",
+            footprint=footprint, limits=limits, options=options,
+        )
+        scans = list(run["slam"].taken)
+        for scan, pose in zip(scans, run["poses"]):
+            scan.pose = np.asarray(pose, dtype=np.float64)
+        stats = run["stats"]
+    else:
+        dataset = open_dataset(log, footprint=footprint, limits=limits, **options)
+        table = None
+        if poses_file is not None:
+            from dynslam.slam_eval import read_poses
+
+            stamps, rows = read_poses(poses_file)
+            table = {float(s): p for s, p in zip(stamps, rows)}
+        mode = "table" if table is not None else args.poses
+        progress = tqdm(dataset, desc=f"export {dataset.name}", unit="scan", disable=args.quiet or None)
+        scans = list(export.posed_scans(progress, mode, table, str(poses_file)))
+        stats = dataset.stats
+        if not scans:
+            raise _no_scans(log, stats)
+    result = export.export_run(
+        args.out, scans, detector_config=config, with_map=not args.no_map,
+        resolution=args.resolution, max_map_cells=args.max_map_cells,
+    )
+    summary = {**result.summary(), "log": str(log), "skipped": stats.backward_stamps,
+               "seconds": round(time.perf_counter() - t0, 3)}
+    print(json.dumps(summary))
+    return 0
+
+
 def _read_limits(args: argparse.Namespace):
     """The ``--max-beams`` and ``--max-line-bytes`` bounds as :class:`ReadLimits`."""
     from dynslam.datasets import ReadLimits
@@ -872,6 +933,54 @@ def _parser() -> argparse.ArgumentParser:
     _read_limit_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_slam)
+
+    p = sub.add_parser(
+        "export",
+        help="a log processed as 'detect' does, as a ROS 2 bag for RViz 2 and Foxglove",
+        description="Read a log (or the one log of a folder 'dynslam sim' wrote), give every scan "
+        "its laser pose (--poses), detect and track the moving objects, build the map without them, "
+        "and write it all as a ROS 2 bag: /scan (sensor_msgs/LaserScan, frame laser), /tf (map -> "
+        "laser at each scan), /map (nav_msgs/OccupancyGrid, once, latched), /dynslam/detections "
+        "(visualization_msgs/MarkerArray: boxes and track ids) and /dynslam/tracks (MarkerArray: "
+        "velocity arrows, paths, speeds). One marker message per scan on each marker topic.",
+    )
+    p.add_argument(
+        "log", type=Path, metavar="RUN_OR_LOG",
+        help="CARMEN log, ROS bag, .npz recording, or a folder 'dynslam sim' wrote (its one NAME.clf)",
+    )
+    p.add_argument(
+        "--out", type=Path, required=True,
+        help="NAME.mcap: one MCAP file (Foxglove; ros2 bag play NAME.mcap); NAME.db3: one sqlite3 "
+        "file; NAME without a suffix: a new rosbag2 folder (metadata.yaml + NAME.db3)",
+    )
+    p.add_argument(
+        "--poses",
+        default="log",
+        help="'log' (the log's laser poses), 'fixed' (a stationary sensor at [0 0 0]), 'slam' "
+        "(run SLAM over the log first) or a file of 'stamp x y theta' lines (dynslam slam --out)",
+    )
+    p.add_argument(
+        "--no-log-poses", action="store_true",
+        help="with --poses slam: ignore the log's poses and odometry (corrected CARMEN logs)",
+    )
+    p.add_argument("--config", type=Path, help="detector parameters (TOML)")
+    p.add_argument(
+        "--footprint", metavar="POLYGON",
+        help="the robot's own footprint in the laser frame, whose returns are dropped: "
+        "--footprint='x,y;x,y;x,y...' or a TOML file with polygon = [[x, y], ...]",
+    )
+    p.add_argument("--no-map", action="store_true", help="no /map")
+    p.add_argument(
+        "--resolution", type=_positive_option, default=0.05, metavar="M", help="map cell size in metres",
+    )
+    p.add_argument(
+        "--max-map-cells", type=int, default=DEFAULT_MAX_MAP_CELLS, metavar="N",
+        help="refuse a map of more than N cells, checked before it is built",
+    )
+    _topic_arguments(p)
+    _read_limit_arguments(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser(
         "label", help="ground truth for a stationary sensor's log from a per-beam background model"
