@@ -147,6 +147,26 @@ def test_navigate_exits_1_when_the_goal_is_not_reached(tmp_path: Path) -> None:
     done = run("navigate", "--max-time", "2", "--no-rerun", "--quiet", "--out", str(tmp_path))
     assert done.returncode == 1, done.stderr
     assert "goal" in done.stdout
+    # The last line is the JSON summary, as on every command; the table shows no dict repr.
+    *table, last = done.stdout.splitlines()
+    summary = json.loads(last)
+    assert summary["goal_reached"] is False and summary["mode"] == "goal"
+    assert summary["picture"] == str(tmp_path / "summary.png") and summary["recording"] is None
+    assert isinstance(summary["replans"], dict) and summary["replans"]
+    assert not any("{" in line for line in table)
+    replans = next(line for line in table if line.startswith("replans"))
+    assert all(f"{k} {v}" in replans for k, v in summary["replans"].items())
+
+
+def test_demo_writes_into_dynslam_out_and_ends_with_json(tmp_path: Path) -> None:
+    done = run("demo", "--max-time", "2", "--no-rerun", "--quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout.splitlines()[-1])
+    assert summary["mode"] == "explore" and summary["cycles"] > 0
+    # As sim: into dynslam-out/, not loose in the current folder.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dynslam-out"]
+    assert (tmp_path / "dynslam-out" / "summary.png").is_file()
+    assert summary["picture"] == str(Path("dynslam-out") / "summary.png")
 
 
 def test_interrupted_is_130(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:

@@ -655,7 +655,9 @@ def _check_same_log(detections, truth, truth_path: Path) -> None:
 
 
 def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] | None) -> int:
-    """One closed-loop run with the rerun recording, the summary picture and the table."""
+    """One closed-loop run with the rerun recording, the summary picture, the table and the
+    JSON summary line."""
+    import math
     import time
 
     from tqdm import tqdm
@@ -701,6 +703,14 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
     if rrd is not None:
         print(f"recording: {rrd}")
     print(f"picture:   {png}")
+    # The last line, as every command's: one JSON object (NaN, which JSON has not, as null).
+    def finite(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: finite(x) for k, x in v.items()}
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+
+    line = {**finite(metrics), "recording": None if rrd is None else str(rrd), "picture": str(png)}
+    print(json.dumps(line, allow_nan=False))
     # navigate: a goal not reached is a result below its bar.
     return 1 if mode == "goal" and not result.metrics.goal_reached else 0
 
@@ -749,7 +759,8 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
 def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
     p.add_argument("--scenario", default="demo-hall", help="built-in scenario or world file")
     p.add_argument("--seed", type=int, default=0, help="seed of the people's paths and the noise")
-    p.add_argument("--out", type=Path, default=Path("."), help="folder for the .rrd and summary.png")
+    # As sim: a run's files in one ignored folder, not loose in the current one (a repository).
+    p.add_argument("--out", type=Path, default=Path("dynslam-out"), help="folder for the .rrd and summary.png")
     p.add_argument("--max-time", type=float, default=max_time, help="simulated seconds at most")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
     p.add_argument("--no-rerun", action="store_true", help="no .rrd recording")
@@ -1026,7 +1037,8 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "demo",
-        help="explore a simulated hall while people walk through it: demo.rrd, summary.png, a table",
+        help="explore a simulated hall while people walk through it: demo.rrd, summary.png, a table "
+        "and a JSON line",
     )
     _closed_loop_arguments(p, 240.0)
     p.set_defaults(func=_cmd_demo)

@@ -62,6 +62,9 @@ def _fmt(v: Any) -> str:
         return f"{f:.3f}".rstrip("0").rstrip(".") if abs(f) < 100 else f"{f:.1f}"
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        # A table cell, not a Python repr: replans {"start": 1, "map": 2} as "start 1, map 2".
+        return ", ".join(f"{k} {_fmt(x)}" for k, x in v.items())
     return str(v)
 
 
