@@ -174,6 +174,14 @@ def test_export_refuses_before_the_work(simrun: Path, tmp_path: Path) -> None:
     assert done.returncode == 2 and f"{poses}: no pose for scan 0" in done.stderr
     assert not (tmp_path / "new.mcap").exists() and not list(tmp_path.glob(".*partial"))
 
+    # Nor into a bag folder that is the input (over its own .db3).
+    folder = tmp_path / "folder"
+    assert main(["export", str(log), "--out", str(folder), "--no-map", "--quiet"]) == 0
+    before = (folder / "folder.db3").read_bytes()
+    done = run("export", str(folder), "--out", str(folder / "folder.db3"))
+    assert done.returncode == 2 and "is inside the input" in done.stderr
+    assert (folder / "folder.db3").read_bytes() == before
+
     done = run("export", str(tmp_path), "--out", str(tmp_path / "x.mcap"))
     assert done.returncode == 2 and "nor a run of 'dynslam sim'" in done.stderr
 

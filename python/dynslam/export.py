@@ -102,7 +102,12 @@ def check_bag_output(out: str | Path, inputs: Iterable[str | Path | None] = ()) 
     path = Path(out)
     if storage == "sqlite3-folder" and (path.exists() or path.is_symlink()):
         raise DynslamError(f"{path}: exists already; a rosbag2 folder is written new, never over another")
+    inputs = [Path(p) for p in inputs if p is not None]
     check_outputs([path], inputs)
+    for source in inputs:
+        # A bag folder is an input whose files (its .db3, .mcap) check_outputs cannot see.
+        if source.is_dir() and Path(os.path.realpath(path)).is_relative_to(os.path.realpath(source)):
+            raise DynslamError(f"{path}: is inside the input {source}; refusing to write into an input")
     return storage
 
 
@@ -254,7 +259,8 @@ def write_run_bag(
     # Stage in a fresh folder beside the output (same file system): the rename at the end is
     # what makes the bag appear, complete, or not at all.
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    bag_dir = staging / (out.name if storage == "sqlite3-folder" else "bag")
+    # Named as the output, so that the names the bag holds (metadata's file paths) are its own.
+    bag_dir = staging / (out.name if storage == "sqlite3-folder" else out.stem)
     counts = {t: 0 for t in (SCAN_TOPIC, TF_TOPIC, MAP_TOPIC, DETECTIONS_TOPIC, TRACKS_TOPIC)}
     try:
         writer = Writer(
@@ -295,7 +301,7 @@ def write_run_bag(
                 writer.abort()
             raise
         writer.close()
-        final = bag_dir if storage == "sqlite3-folder" else bag_dir / f"bag.{'mcap' if storage == 'mcap' else 'db3'}"
+        final = bag_dir if storage == "sqlite3-folder" else bag_dir / f"{out.stem}.{'mcap' if storage == 'mcap' else 'db3'}"
         if final.is_file():
             with final.open("rb+") as stream:
                 os.fsync(stream.fileno())
