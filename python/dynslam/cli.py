@@ -948,12 +948,16 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "export",
         help="a log processed as 'detect' does, as a ROS 2 bag for RViz 2 and Foxglove",
-        description="Read a log (or the one log of a folder 'dynslam sim' wrote), give every scan "
-        "its laser pose (--poses), detect and track the moving objects, build the map without them, "
-        "and write it all as a ROS 2 bag: /scan (sensor_msgs/LaserScan, frame laser), /tf (map -> "
-        "laser at each scan), /map (nav_msgs/OccupancyGrid, once, latched), /dynslam/detections "
-        "(visualization_msgs/MarkerArray: boxes and track ids) and /dynslam/tracks (MarkerArray: "
-        "velocity arrows, paths, speeds). One marker message per scan on each marker topic.",
+        description="""\
+Read a log (or the one log of a folder 'dynslam sim' wrote), give every scan its laser pose
+(--poses), detect and track the moving objects, build the map without them, and write it all as
+a ROS 2 bag for RViz 2 (ros2 bag play) and Foxglove:
+  /scan                 sensor_msgs/LaserScan, frame laser, one a scan
+  /tf                   tf2_msgs/TFMessage: map -> laser, the scan's pose, one a scan
+  /map                  nav_msgs/OccupancyGrid, once at the first scan, latched
+  /dynslam/detections   visualization_msgs/MarkerArray, one a scan: boxes and track ids
+  /dynslam/tracks       visualization_msgs/MarkerArray, one a scan: velocity arrows, paths, speeds
+The last line printed is a JSON summary with the messages per topic.""",
     )
     p.add_argument(
         "log", type=Path, metavar="RUN_OR_LOG",
@@ -961,7 +965,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--out", type=Path, required=True,
-        help="NAME.mcap: one MCAP file (Foxglove; ros2 bag play NAME.mcap); NAME.db3: one sqlite3 "
+        help="NAME.mcap: one MCAP file (Foxglove; ros2 bag play NAME.mcap -s mcap); NAME.db3: one sqlite3 "
         "file; NAME without a suffix: a new rosbag2 folder (metadata.yaml + NAME.db3)",
     )
     p.add_argument(
