@@ -44,9 +44,9 @@ fn input<'a>(s: &'a SimScan, angles: &'a [f64], limits: RangeLimits) -> ScanInpu
 
 /// A detector that has seen all scans but the last, so that the timed call is a full cycle in
 /// steady state.
-fn warmed(mode: Mode, scans: &[SimScan], angles: &[f64], limits: RangeLimits) -> Detector {
+fn warmed(mode: Mode, lag: f64, scans: &[SimScan], angles: &[f64], limits: RangeLimits) -> Detector {
     // The simulator's scans are 0.1 s apart: compare over the last 0.5 s of them.
-    let config = DetectorConfig { mode, comparison_ages: vec![0.1, 0.2, 0.3, 0.5], ..DetectorConfig::default() };
+    let config = DetectorConfig { mode, lag, comparison_ages: vec![0.1, 0.2, 0.3, 0.5], ..DetectorConfig::default() };
     let mut d = Detector::new(config).expect("valid config");
     for s in &scans[..scans.len() - 1] {
         d.update(&input(s, angles, limits), s.pose).expect("valid scan");
@@ -61,8 +61,11 @@ fn cycle(c: &mut Criterion) {
         let last = &scans[scans.len() - 1];
         let valid = scan_to_global(&last.ranges, &angles, last.pose, limits).expect("valid").points.len();
         eprintln!("busy hall, {beams} beams: scan B (index {}) has {valid} valid points", last.index);
-        for (name, mode) in [("default", Mode::Default), ("literal", Mode::Literal)] {
-            let base = warmed(mode, &scans, &angles, limits);
+        // "default" is a recorded log's cycle (with the fixed lag, which also decides the objects
+        // of the scan `lag` seconds back); "live" is the closed loop's and `dynslam live`'s (lag 0).
+        let lag = DetectorConfig::default().lag;
+        for (name, mode, lag) in [("default", Mode::Default, lag), ("live", Mode::Default, 0.0), ("literal", Mode::Literal, lag)] {
+            let base = warmed(mode, lag, &scans, &angles, limits);
             group.bench_with_input(BenchmarkId::new(name, beams), &beams, |b, _| {
                 b.iter_batched(
                     || base.clone(),
