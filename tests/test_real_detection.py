@@ -51,7 +51,7 @@ def test_stationary_robot_bag_against_its_background_truth(tmp_path):
     row = _bench().run_detection(STATIONARY.name, "fixed", [], tmp_path, [])
     # 0.71 before a walker's own earlier steps stopped vetoing open-space evidence; 0.90 at 52a7bfa,
     # 0.89 with the 3 s lag (static 1.7 -> 0.8).
-    assert row.f1 is not None and row.f1 >= 0.85, row
+    assert row.f1 is not None and row.f1 >= 0.92, row
     assert 100 * row.static / row.scans <= 2, row
 
 

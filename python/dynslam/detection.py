@@ -130,6 +130,16 @@ class DetectorConfig:
     #: :meth:`Detector.finish` gives the last ones. 0 decides at once, as a robot acting on what
     #: it sees must (the closed loop and ``live`` use 0).
     lag: float = 3.0
+    #: Default mode: a walking track (confirmed, speed known and >= ``continue_speed``, travelled
+    #: farther than the gate) keeps its
+    #: object where the free-space test missed it: the scan's segment nearest its prediction,
+    #: within this distance (m), no larger than ``continue_extent`` and not continuing a surface.
+    #: 0: off.
+    continue_gate: float = 0.4
+    #: Default mode: slowest track (m/s) whose object ``continue_gate`` keeps.
+    continue_speed: float = 0.3
+    #: Default mode: largest box diagonal (m) of a segment ``continue_gate`` keeps.
+    continue_extent: float = 1.0
     #: Tracking of the detected objects.
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
 

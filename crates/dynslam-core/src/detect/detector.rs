@@ -138,6 +138,22 @@ pub struct DetectorConfig {
     /// 100 scans (moving-robot bag) and from 3.9 to 1.9 (FR079), recall on moving people 0.77 to
     /// 0.76.
     pub lag: f64,
+    /// Default mode: a track that walks on (confirmed, its speed known and at least
+    /// `continue_speed`, travelled farther than the gate) keeps its object in a scan where the free-space test missed it: the
+    /// scan's segment nearest its predicted position, within `continue_gate` (m), becomes its
+    /// object if no larger than `continue_extent`, not continuing a surface, and not a place
+    /// the scans before it saw occupied (`Detector::held_before`) or the lag's after it held. A walker's
+    /// place is not seen free in every scan (beams that return nothing, a leg hidden behind the
+    /// other); the track knows where it went. 0 turns it off. Default 0.4 m: the body of a
+    /// person, against the 0.08 m jitter of a centre.
+    pub continue_gate: f64,
+    /// Default mode: slowest track (m/s) whose object is kept by `continue_gate`. Default 0.3:
+    /// the slow walk the self-clearance and the lag are set for; people who stand and chat go
+    /// at 0.06-0.1 m/s, and a wall fragment's track jitters in place.
+    pub continue_speed: f64,
+    /// Default mode: largest box diagonal (m) of a segment kept by `continue_gate`. Default 1.0:
+    /// a person, legs apart; a wall beside the walker is longer.
+    pub continue_extent: f64,
     /// Tracking of the detected objects.
     pub tracking: TrackerConfig,
 }
@@ -173,6 +189,9 @@ impl Default for DetectorConfig {
             noise_sigmas: 3.0,
             min_travel: 0.0,
             lag: 3.0,
+            continue_gate: 0.4,
+            continue_speed: 0.3,
+            continue_extent: 1.0,
             tracking: TrackerConfig::default(),
         }
     }
@@ -228,6 +247,12 @@ impl DetectorConfig {
             return Err(CoreError::OutOfRange { field: "min_travel".into(), value: self.min_travel, expected: "in [0, 100]".into() });
         }
         positive("self_clearance", self.self_clearance, 600.0)?;
+        for (field, value) in [("continue_gate", self.continue_gate), ("continue_speed", self.continue_speed), ("continue_extent", self.continue_extent)] {
+            finite(field, value)?;
+            if !(0.0..=100.0).contains(&value) {
+                return Err(CoreError::OutOfRange { field: field.into(), value, expected: "in [0, 100]".into() });
+            }
+        }
         finite("lag", self.lag)?;
         if !(0.0..=60.0).contains(&self.lag) {
             return Err(CoreError::OutOfRange { field: "lag".into(), value: self.lag, expected: "in [0, 60] s".into() });
@@ -317,6 +342,8 @@ struct Frame {
     /// Beam index of each point.
     beams: Vec<usize>,
     segments: Vec<Descriptor>,
+    /// Indices into `points` of each segment, as `segments`.
+    members: Vec<Vec<usize>>,
     image: RangeImage,
 }
 
@@ -409,9 +436,16 @@ impl Detector {
         }
         let segments = self.segments(&sp.points);
         let image = RangeImage::new(pose, scan.ranges.to_vec(), start, step, scan.limits, self.config.no_return_is_free);
-        let frame = Frame { stamp, points: sp.points, beams: sp.beams, segments: segments.iter().map(|(_, d)| d.clone()).collect(), image };
+        let frame = Frame {
+            stamp,
+            points: sp.points,
+            beams: sp.beams,
+            segments: segments.iter().map(|(_, d)| d.clone()).collect(),
+            members: segments.into_iter().map(|(idx, _)| idx).collect(),
+            image,
+        };
         let (found, moving_beams) = match self.config.mode {
-            Mode::Literal => (self.literal(&frame, &segments), Vec::new()),
+            Mode::Literal => (self.literal(&frame), Vec::new()),
             Mode::Default => self.improved(&frame),
         };
         let found = found.into_iter().map(|(bbox, points)| Candidate { beams: frame.beams_in(&bbox), bbox, points }).collect();
@@ -482,8 +516,87 @@ impl Detector {
         2.0 * held >= self.config.lag
     }
 
+    /// The segments of the scan at `p.stamp` that continue walking tracks (see
+    /// [`DetectorConfig::continue_gate`]), apart from the objects found in it.
+    fn continued(&self, p: &Pending) -> Vec<Candidate> {
+        let c = &self.config;
+        if c.mode != Mode::Default || c.continue_gate <= 0.0 {
+            return Vec::new();
+        }
+        let Some(frame) = self.history.iter().rev().find(|f| f.stamp == p.stamp) else { return Vec::new() };
+        let horizon = self.tracker.last_stamp().map_or(0.0, |t| p.stamp - t);
+        let overlaps = |a: &Aabb, b: &Aabb| a.min.x <= b.max.x && b.min.x <= a.max.x && a.min.y <= b.max.y && b.min.y <= a.max.y;
+        let mut free: Vec<usize> = (0..frame.segments.len())
+            .filter(|&k| {
+                let (idx, d) = (&frame.members[k], &frame.segments[k]);
+                idx.len() >= c.min_object_points
+                    && d.bbox.diagonal() <= c.continue_extent
+                    && !p.found.iter().any(|f| overlaps(&f.bbox, &d.bbox))
+                    && !continues_surface(frame, idx.iter().copied())
+            })
+            .collect();
+        let mut out = Vec::new();
+        // A track that has not travelled beyond the gate may be a fragment jittering within it.
+        let walking = |t: &&crate::detect::tracking::Track| t.velocity_known() && t.speed() >= c.continue_speed && t.travel() > c.continue_gate;
+        for t in self.tracker.tracks().iter().filter(walking) {
+            let predicted = t.predicted_position(horizon);
+            // Tracks the scan's own objects will update need nothing more.
+            if p.found.iter().any(|f| (f.bbox.center() - predicted).norm() <= c.continue_gate) {
+                continue;
+            }
+            let nearest = free
+                .iter()
+                .enumerate()
+                .map(|(j, &k)| (j, (frame.segments[k].bbox.center() - predicted).norm()))
+                .filter(|&(_, d)| d <= c.continue_gate)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((j, _)) = nearest {
+                let k = free.swap_remove(j);
+                let bbox = frame.segments[k].bbox;
+                out.push(Candidate { bbox, points: frame.members[k].iter().map(|&i| frame.points[i]).collect(), beams: frame.beams_in(&bbox) });
+            }
+        }
+        out
+    }
+
+    /// Whether the kept scans older than `self_clearance` before `stamp` saw the place of
+    /// `points` occupied (half or more of the points they saw, within the flicker margins) in
+    /// more than `static_share` of those that saw it: structure, such as the wall a track slides
+    /// along, not the place a walker came to (its own earlier steps are younger).
+    fn held_before(&self, points: &[Point2<f64>], stamp: f64) -> bool {
+        let (mut held, mut saw) = (0usize, 0usize);
+        for f in self.history.iter().filter(|f| f.stamp <= stamp - self.config.self_clearance) {
+            let origin = f.image.pose().position();
+            let (mut seen, mut occupied) = (0usize, 0usize);
+            for p in points {
+                let margins = self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
+                match f.image.evidence_around(p, margins) {
+                    Evidence::Occupied => {
+                        seen += 1;
+                        occupied += 1;
+                    }
+                    Evidence::Free | Evidence::Open => seen += 1,
+                    _ => {}
+                }
+            }
+            if seen > 0 {
+                saw += 1;
+                held += usize::from(2 * occupied >= seen);
+            }
+        }
+        held as f64 > self.config.static_share * saw as f64
+    }
+
     /// Tracks a decided scan's objects and reports them.
-    fn report(&mut self, p: Pending) -> Result<Vec<DynamicObject>> {
+    fn report(&mut self, mut p: Pending) -> Result<Vec<DynamicObject>> {
+        // With a lag, it judges these as it judged the scan's own objects.
+        let lagged = self.config.lag > 0.0;
+        let kept: Vec<Candidate> = self
+            .continued(&p)
+            .into_iter()
+            .filter(|c| !(lagged && self.stayed(&c.points, p.stamp)) && !self.held_before(&c.points, p.stamp))
+            .collect();
+        p.found.extend(kept);
         let centers: Vec<Point2<f64>> = p.found.iter().map(|c| c.bbox.center()).collect();
         // The tracker is the last step that can refuse the scan; nothing changed before it.
         let ids = self.tracker.update(p.stamp, &centers)?;
@@ -618,18 +731,18 @@ impl Detector {
     }
 
     /// The paper's Algorithm 1 with C, A = the two scans before B.
-    fn literal(&self, b: &Frame, b_segments: &[(Vec<usize>, Descriptor)]) -> Vec<Found> {
+    fn literal(&self, b: &Frame) -> Vec<Found> {
         let n = self.history.len();
         if n < 2 {
             return Vec::new();
         }
         let (c, a) = (&self.history[n - 2], &self.history[n - 1]);
         let params = MatchParams { feature_threshold: self.config.feature_threshold, spatial_gate: None, max_size_difference: None };
-        let descriptors: Vec<Descriptor> = b_segments.iter().map(|(_, d)| d.clone()).collect();
-        let matches = match_segments(&a.segments, &descriptors, params);
+        let matches = match_segments(&a.segments, &b.segments, params);
         let c_index = BoxIndex::new(&c.points);
-        b_segments
+        b.members
             .iter()
+            .zip(&b.segments)
             .zip(matches)
             .filter(|(_, m)| m.is_none())
             .filter(|((_, d), _)| !c_index.any_in(&d.bbox))
@@ -1041,6 +1154,55 @@ mod tests {
         // The lag only filters: every lagged object is one of the undelayed run's, same scan, same box.
         for o in &lagged {
             assert!(at_once.iter().any(|a| a.scan_index == o.scan_index && (a.center - o.center).norm() < 1e-12), "{o:?}");
+        }
+    }
+
+    /// A walker crossing from where a wall returns behind it into where nothing does: with
+    /// `no_return_is_free` off the free-space test has no evidence there, the track still knows
+    /// where the walker went.
+    fn walker_into_the_dark(continue_gate: f64, lag: f64) -> Vec<DynamicObject> {
+        let angles: Vec<f64> = (0..=180).map(|i| (i as f64 - 90.0).to_radians()).collect();
+        let config = DetectorConfig { continue_gate, lag, no_return_is_free: false, ..DetectorConfig::default() };
+        let mut d = Detector::new(config).expect("config");
+        let mut objects = Vec::new();
+        for k in 0..60usize {
+            let at = 10.0 + 2.5 * k as f64;
+            let ranges: Vec<f64> = (0..=180)
+                .map(|i| {
+                    let off = i as f64 - at;
+                    if off.abs() <= 5.0 {
+                        2.0 + 0.002 * off * off
+                    } else if i < 100 {
+                        4.0
+                    } else {
+                        f64::INFINITY
+                    }
+                })
+                .collect();
+            let input = ScanInput { index: k, stamp: 0.1 * k as f64, ranges: &ranges, angles: &angles, limits: LIMITS };
+            objects.extend(d.update(&input, Pose2::default()).expect("valid"));
+        }
+        objects.extend(d.finish().expect("finish"));
+        objects
+    }
+
+    #[test]
+    fn a_walking_track_keeps_its_object_where_the_free_space_test_has_no_evidence() {
+        // Scans 38.. have the walker (beams at 10 + 2.5 k +- 5, 0.87 m/s) wholly where nothing
+        // returns behind.
+        let in_the_dark = |objects: &[DynamicObject]| objects.iter().filter(|o| o.scan_index >= 38).map(|o| o.scan_index).collect::<std::collections::BTreeSet<_>>();
+        for lag in [0.0, 3.0] {
+            let without = walker_into_the_dark(0.0, lag);
+            assert!(without.iter().filter(|o| o.scan_index < 32).count() >= 20, "seen while the wall is behind it: {without:?}");
+            assert!(in_the_dark(&without).is_empty(), "no evidence without the track: {without:?}");
+            let with = walker_into_the_dark(DetectorConfig::default().continue_gate, lag);
+            let kept = in_the_dark(&with);
+            assert!(kept.len() >= 18, "lag {lag}: kept in {kept:?} of scans 38-59");
+            for o in with.iter().filter(|o| o.scan_index >= 38) {
+                let bearing = (10.0 + 2.5 * o.scan_index as f64 - 90.0).to_radians();
+                assert!((o.center - Point2::new(2.0 * bearing.cos(), 2.0 * bearing.sin())).norm() < 0.2, "{o:?}");
+                assert!(o.track.is_some() && o.velocity.is_some(), "continued on its track: {o:?}");
+            }
         }
     }
 

@@ -460,6 +460,11 @@ impl Tracker {
         &self.tracks
     }
 
+    /// Stamp of the latest scan, if any: the time the tracks' states are at.
+    pub fn last_stamp(&self) -> Option<f64> {
+        self.last_stamp
+    }
+
     /// Takes one scan's detected centres (global frame, metres) at `stamp` (seconds) and returns,
     /// for each centre, the id of the track it updated or started.
     ///
