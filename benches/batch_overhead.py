@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from dynslam import sim
-from dynslam.batch import Task, run_batch
+from dynslam.cli.batch import Task, run_batch
 
 
 def _timed(tasks: list[Task], **options: object) -> float:

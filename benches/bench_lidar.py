@@ -28,8 +28,8 @@ import time
 
 import numpy as np
 
-from dynslam.lidar import protocol as P
-from dynslam.lidar.client import LdOemClient
+from dynslam.devices.lidar import protocol as P
+from dynslam.devices.lidar.client import LdOemClient
 
 
 def make_stream(profiles: int, points: int) -> bytes:
@@ -87,7 +87,7 @@ def bench_decoder(profiles: int, points: int, repeat: int) -> dict:
 
 EMULATOR = """
 import sys
-from dynslam.lidar.emulator import LdOemEmulator
+from dynslam.devices.lidar.emulator import LdOemEmulator
 step = 0.125
 points = int(sys.argv[2])
 e = LdOemEmulator("busy-hall", 0, port=0, motor_hz=int(sys.argv[1]), step_deg=step,

@@ -23,7 +23,7 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
-from dynslam.closed_loop import ClosedLoopConfig, run
+from dynslam.sim.closed_loop import ClosedLoopConfig, run
 
 
 def _one(job: tuple[str, str, str, int, tuple[float, float], float]) -> dict:

@@ -20,17 +20,17 @@ import tempfile
 from pathlib import Path
 
 from dynslam import sim
-from dynslam.datasets import open_dataset
-from dynslam.detection import DetectorConfig, detect_log
+from dynslam.io.datasets import open_dataset
+from dynslam.perception.detection import DetectorConfig, detect_log
 import numpy as np
 
-from dynslam.evaluation import Detection, in_frame_of, in_sensor_frame, load_truth, score, tracking_score
+from dynslam.eval.detections import Detection, in_frame_of, in_sensor_frame, load_truth, score, tracking_score
 
 
 def _slam_poses(log: Path) -> list:
     """SLAM's laser poses over the log, anchored at the log's first pose (as ``--poses slam``)."""
     from dynslam.geometry import compose
-    from dynslam.slam import Slam
+    from dynslam.perception.slam import Slam
 
     slam = Slam()
     scans = list(open_dataset(log, use_poses=False))

@@ -5,7 +5,7 @@ Runs ``dynslam detect`` (as a user would, in a subprocess) on the real logs in
 
 - ``obj/100``: objects reported per 100 scans;
 - ``static/100``: of those, objects on something that stays put, per 100 scans. Label-free
-  (:mod:`dynslam.persistence`): the object's 0.3 m surroundings hold returns in at least half of
+  (:mod:`dynslam.perception.persistence`): the object's 0.3 m surroundings hold returns in at least half of
   the scans within 5 s before and after it. Nobody walks through the same 0.3 m for 5 s, so these
   are false objects whatever labels say; a log with nobody in it should score 0;
 - ``recall``/``prec*``: on ``people-moving-robot.bag.zip``, against the 153 clicked person
@@ -42,13 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dynslam.datasets import open_dataset, read_person_labels
-from dynslam.evaluation import evaluate, load_detections
-from dynslam.mapping import build_map
-from dynslam.maps import read_ros_map
+from dynslam.eval.detections import evaluate, load_detections
+from dynslam.eval.slam import read_poses
 from dynslam.geometry import compose
-from dynslam.persistence import PosedPoints, persistent_places, structure_cells, structure_coverage
-from dynslam.slam_eval import read_poses
+from dynslam.io.datasets import open_dataset, read_person_labels
+from dynslam.io.mapfiles import read_ros_map
+from dynslam.perception.occupancy import build_map
+from dynslam.perception.persistence import PosedPoints, persistent_places, structure_cells, structure_coverage
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 MOVING = "people-moving-robot.bag.zip"
@@ -126,7 +126,7 @@ def _scan_bag_times(log: Path) -> np.ndarray:
     the header stamps of this bag run 60-70 ms behind the bag times."""
     from rosbags.highlevel import AnyReader
 
-    from dynslam.datasets import unpacked_bag
+    from dynslam.io.datasets import unpacked_bag
 
     with AnyReader([unpacked_bag(log)]) as bag:
         connections = [c for c in bag.connections if c.topic == "/scan"]

@@ -25,8 +25,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from dynslam.lidar import protocol as P
-from dynslam.lidar.protocol import FrameDecoder, LidarProtocolError, decode_frame, parse_profile
+from dynslam.devices.lidar import protocol as P
+from dynslam.devices.lidar.protocol import FrameDecoder, LidarProtocolError, decode_frame, parse_profile
 
 DEFINED_BITS = 0x3FFF
 COUNT = {"examples": 0, "frames": 0, "profiles": 0, "rejected": 0}
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=None, help="hypothesis seed (default: random)")
     args = ap.parse_args(argv)
     # The decoder logs every dropped frame; the fuzz makes millions.
-    logging.getLogger("dynslam.lidar").setLevel(logging.CRITICAL)
+    logging.getLogger("dynslam.devices.lidar").setLevel(logging.CRITICAL)
     n, secs = run(args.examples, args.seed)
     print(
         f"fuzz_lidar: {n} examples in {secs:.1f} s ({n / secs:.0f}/s), no exception other than "

@@ -3,7 +3,7 @@ hypothesis.
 
     python benches/fuzz_logs.py [--examples N] [--seed S]
 
-Inputs, each written to a file and read through :func:`dynslam.datasets.open_dataset`:
+Inputs, each written to a file and read through :func:`dynslam.io.datasets.open_dataset`:
 
 - CARMEN logs: lines of every kind the reader knows (FLASER, ROBOTLASER1, RAWLASER1, ODOM) and
   of kinds it skips, well formed, then mutated (a field replaced by a hostile one: NaN, 1e300,
@@ -40,8 +40,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from dynslam.datasets import MAX_STAMP, open_dataset
 from dynslam.errors import LogFormatError
+from dynslam.io.datasets import MAX_STAMP, open_dataset
 
 #: Peak RSS the readers must stay under, in MB.
 RSS_LIMIT_MB = 200

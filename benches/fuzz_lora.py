@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, Phase, given, seed, settings
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import test_lora_frames as t  # noqa: E402
 
-from dynslam.robot.frames import Deframer, FrameError, decode_frame  # noqa: E402
+from dynslam.devices.radio.frames import Deframer, FrameError, decode_frame  # noqa: E402
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""The live loop end to end, N times: `dynslam.live.run_live` against `dynslam.sim_robot.SimulatedRobot`
+"""The live loop end to end, N times: `dynslam.live.run_live` against `dynslam.sim.robot.SimulatedRobot`
 (LD-OEM emulator on 127.0.0.1 TCP, robot endpoint over the simulated LoRa modem with loss on
 both sides), in real time. Prints per run: reached, time, collisions, min gap, commands
 sent/acked/failed, retries, latency median/p95/max, duty cycle; with --readme, appends the
@@ -28,7 +28,7 @@ GOAL = (2.5, -0.5)
 
 
 def one(run: int, args: argparse.Namespace, key_file: Path) -> dict:
-    from dynslam.sim_robot import run_e2e
+    from dynslam.live.e2e import run_e2e
 
     r = run_e2e(
         args.world, GOAL, key_file, seed=args.seed + run, loss=args.loss, radio_seed=100 + run,
@@ -117,7 +117,7 @@ def main() -> int:
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
 
-    from dynslam.robot import write_key_file
+    from dynslam.devices.radio import write_key_file
 
     tmp = Path(tempfile.mkdtemp(prefix="live-e2e-"))
     key_file = tmp / "key"
@@ -144,7 +144,7 @@ def main() -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(rows, indent=2, default=float), encoding="utf-8")
     if args.readme:
-        from dynslam.robot import Heartbeat, encode_frame, lora_airtime_s
+        from dynslam.devices.radio import Heartbeat, encode_frame, lora_airtime_s
 
         hb_air = lora_airtime_s(len(encode_frame(Heartbeat(), 1, b"k" * 32)))
         hb_share = sum(r["heartbeats"] for r in rows) * hb_air / max(sum(r["airtime_s"] for r in rows), 1e-9)
@@ -155,7 +155,7 @@ def main() -> int:
         text = f"""
 ## Live loop end to end
 
-`live_e2e.py` runs `dynslam.live.run_live` against `dynslam.sim_robot.SimulatedRobot` in one
+`live_e2e.py` runs `dynslam.live.run_live` against `dynslam.sim.robot.SimulatedRobot` in one
 process, in real time: the LD-OEM emulator streams the simulated robot's scans over TCP on
 127.0.0.1 (the real `LdOemClient` path), and commands go over the simulated LoRa modem
 (`lorasim://`, E32 packets, 9600 baud UART, SF7 airtime) with {100 * args.loss:.0f} % packet loss on each

@@ -18,10 +18,10 @@ import time
 
 import serial
 
-import dynslam.robot  # noqa: F401  (registers lorasim://)
-from dynslam.robot import lorasim
-from dynslam.robot.link import CommandLink
-from dynslam.robot.robot_side import RobotEndpoint
+from dynslam.devices.radio import lorasim
+import dynslam.devices.radio  # noqa: F401  (registers lorasim://)
+from dynslam.devices.radio.link import CommandLink
+from dynslam.devices.radio.robot_side import RobotEndpoint
 
 DT = 0.005
 

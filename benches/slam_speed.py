@@ -4,7 +4,7 @@
                                  [--config JSON] [--no-loops] [--poses OUT.txt] [--json OUT|-]
 
 Reads ``shared/data/fr079-corrected.log.gz`` with ``use_poses=False`` (its poses are already
-corrected by GMapping and must not be seen), runs :class:`dynslam.slam.Slam` over every scan
+corrected by GMapping and must not be seen), runs :class:`dynslam.perception.slam.Slam` over every scan
 (constant-velocity prior: the log has no raw odometry), optimises the graph at the end and
 scores the trajectory with the relation errors of Kümmerle et al. 2009 against
 ``shared/data/fr079.relations`` (times minus 1211.46 s, matched within ±0.05 s). It prints mean
@@ -15,7 +15,7 @@ Published FR079 means (translational): scan matching alone 0.258 m, GMapping 0.0
 mapping 0.056 m, Cartographer 0.0452 m. Acceptance: at most 0.06 m, and faster than 20x real
 time (under 53 s for the whole log on a 2-core machine).
 
-The relation errors are those of ``dynslam.slam_eval.relation_errors`` when that module is
+The relation errors are those of ``dynslam.eval.slam.relation_errors`` when that module is
 there, else of the private copy below (same definition).
 """
 
@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dynslam.datasets import open_dataset
-from dynslam.slam import Slam
+from dynslam.io.datasets import open_dataset
+from dynslam.perception.slam import Slam
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
@@ -69,11 +69,11 @@ def relation_errors(
     stamps: np.ndarray, poses: np.ndarray, relations: np.ndarray, offset: float
 ) -> tuple[np.ndarray, np.ndarray, int, str]:
     try:
-        from dynslam.slam_eval import relation_errors as official
+        from dynslam.eval.slam import relation_errors as official
     except ImportError:
         return (*relation_errors_private(stamps, poses, relations, offset), "private copy")
     e = official(stamps, poses, relations, offset=offset, tolerance=TOLERANCE)
-    return e.translational, e.rotational, e.matched, "dynslam.slam_eval"
+    return e.translational, e.rotational, e.matched, "dynslam.eval.slam"
 
 
 def main(argv: list[str] | None = None) -> int:

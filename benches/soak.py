@@ -6,7 +6,7 @@
 The simulator drives a 360° lidar (the default SICK LD-OEM model: 720 beams, 10 Hz, realistic
 noise) around a 25 m loop (a rounded rectangle around a central block in an 11 m x 7.5 m room
 with pillars and shelves), lap after lap, for ``--scans`` scans (36,000 = one hour at 10 Hz),
-and feeds every scan to :class:`dynslam.slam.Slam` without odometry, as ``dynslam slam
+and feeds every scan to :class:`dynslam.perception.slam.Slam` without odometry, as ``dynslam slam
 --no-log-poses`` does; ``keep_scans`` is off unless ``--keep-scans`` (a robot running for hours
 builds its map incrementally). Every ``--every`` scans it prints the process's resident memory
 (VmRSS), the median and 95th percentile milliseconds per scan of SLAM alone over those scans
@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from dynslam import _core
+from dynslam.perception.slam import Slam
 from dynslam.sim import to_scan
-from dynslam.slam import Slam
 
 #: The loop the sensor drives: a rounded rectangle of 8.7 m x 4.5 m, corners of radius 0.8 m:
 #: 25.0 m a lap.

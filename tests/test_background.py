@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 from dynslam import DynslamError, sim
-from dynslam.background import (
+from dynslam.eval.detections import Detection, load_truth, score
+from dynslam.eval.labels import (
     background_model,
     cluster_points,
     foreground_mask,
     label_stationary,
     write_labels,
 )
-from dynslam.datasets import Scan
-from dynslam.evaluation import Detection, load_truth, score
+from dynslam.io.datasets import Scan
 
 BAG = Path(__file__).resolve().parents[2] / "shared" / "data" / "people-stationary-robot.bag"
 STATIONARY = ("fast-sampling", "stationary-walker", "wall-walker")

@@ -1,4 +1,4 @@
-"""Batch runs (dynslam.batch): the spec, rows equal to the single commands', and failures that
+"""Batch runs (dynslam.cli.batch): the spec, rows equal to the single commands', and failures that
 are reported without losing the other rows, serially and on a local Ray of 2 CPUs."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from dynslam import sim
-from dynslam.batch import Task, load_spec, run_batch, write_table
 from dynslam.cli import main
+from dynslam.cli.batch import Task, load_spec, run_batch, write_table
 from dynslam.errors import DynslamError
 
 # Figures that do not depend on timing: what must agree exactly.

@@ -153,7 +153,7 @@ def test_interrupted_is_130(monkeypatch: pytest.MonkeyPatch, capsys: pytest.Capt
     def interrupted(args: object) -> int:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("dynslam.cli._cmd_sim", interrupted)
+    monkeypatch.setattr("dynslam.cli.logs._cmd_sim", interrupted)
     assert main(["sim", "--list"]) == 130
     assert capsys.readouterr().err == "dynslam: interrupted\n"
 
@@ -188,6 +188,6 @@ def test_a_broken_pipe_elsewhere_is_an_error(monkeypatch: pytest.MonkeyPatch, ca
     def socket_broke(args: object) -> int:
         raise BrokenPipeError(32, "Broken pipe")
 
-    monkeypatch.setattr("dynslam.cli._cmd_sim", socket_broke)
+    monkeypatch.setattr("dynslam.cli.logs._cmd_sim", socket_broke)
     assert main(["sim", "--list"]) == 2
     assert capsys.readouterr().err == "dynslam: error: Broken pipe\n"

@@ -1,4 +1,4 @@
-"""Tests of navigation's rules (dynslam.navigation) and the closed loop (dynslam.closed_loop)."""
+"""Tests of navigation's rules (dynslam.navigation) and the closed loop (dynslam.sim.closed_loop)."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ import pytest
 
 from dynslam import _core
 from dynslam.cli import main
-from dynslam.closed_loop import ClosedLoopConfig, StaticTruth, run
-from dynslam.detection import DynamicObject
 from dynslam.errors import DynslamError
 from dynslam.geometry import compose
 from dynslam.navigation import NavigationConfig, Navigator
+from dynslam.perception.detection import DynamicObject
 from dynslam.sim import load_simulator
+from dynslam.sim.closed_loop import ClosedLoopConfig, StaticTruth, run
 
 E2E_ROOM = Path(__file__).parent / "data" / "e2e-room.toml"
 
@@ -211,8 +211,8 @@ def test_closed_loop_people_model_is_recorded_and_checked() -> None:
 
 
 def test_perception_acts_on_the_scan_it_sees_even_with_a_lagged_detector_config() -> None:
-    from dynslam.detection import DetectorConfig
-    from dynslam.pipeline import Perception
+    from dynslam.autonomy.perception import Perception
+    from dynslam.perception.detection import DetectorConfig
     from dynslam.sim import iter_scans
 
     simulator = load_simulator("stationary-walker", 0)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from dynslam.cli import main
-from dynslam.datasets import open_dataset, write_recording
-from dynslam.evaluation import load_detections
+from dynslam.eval.detections import load_detections
+from dynslam.io.datasets import open_dataset, write_recording
 
 SUMMARY_KEYS = {"scans", "cycles", "objects", "tracks", "ms_per_cycle", "skipped", "duplicate_stamps"}
 

@@ -1,4 +1,4 @@
-"""Dynamic-object detection and tracking through the Python API (dynslam.detection)."""
+"""Dynamic-object detection and tracking through the Python API (dynslam.perception.detection)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dynslam import _core, sim
-from dynslam.datasets import Scan, open_dataset
-from dynslam.detection import (
+from dynslam.errors import DynslamError
+from dynslam.eval.detections import Detection, load_truth, score
+from dynslam.io.datasets import Scan, open_dataset
+from dynslam.perception.detection import (
     DetectionRun,
     Detector,
     DetectorConfig,
@@ -21,8 +23,6 @@ from dynslam.detection import (
     TrackerConfig,
     detect_log,
 )
-from dynslam.errors import DynslamError
-from dynslam.evaluation import Detection, load_truth, score
 
 # --------------------------------------------------------------------------------------------
 # Configuration

@@ -11,7 +11,7 @@ import pytest
 
 from dynslam.cli import main
 from dynslam.errors import DynslamError
-from dynslam.evaluation import evaluate, in_frame_of, load_truth
+from dynslam.eval.detections import evaluate, in_frame_of, load_truth
 
 
 def _to_sensor(truth: dict) -> dict:

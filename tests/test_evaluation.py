@@ -1,4 +1,4 @@
-"""Tests of the detection scoring harness (dynslam.evaluation)."""
+"""Tests of the detection scoring harness (dynslam.eval.detections)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dynslam.errors import LogFormatError
-from dynslam.evaluation import (
+from dynslam.eval.detections import (
     Detection,
     Score,
     evaluate,
@@ -562,7 +562,7 @@ def test_score_properties(scans: list[list[dict]], data: st.DataObject) -> None:
 
 
 def test_tracking_score_judges_each_track_against_the_walker_it_follows(tmp_path: Path) -> None:
-    from dynslam.evaluation import tracking_score
+    from dynslam.eval.detections import tracking_score
 
     # Two walkers at 1.0 m/s, 3 m apart. Track 1 follows walker 0 with speed 1.05 (5 % off) and
     # takes walker 1 for one scan (a swap); track 2 follows walker 1 at 1.3 m/s (30 % off).

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from dynslam.cli import main
-from dynslam.datasets import Footprint, Scan, open_dataset
 from dynslam.errors import DynslamError
-from dynslam.evaluation import load_detections
+from dynslam.eval.detections import load_detections
+from dynslam.io.datasets import Footprint, Scan, open_dataset
 
 # A corridor driven at 0.6 m/s by a robot whose mast stands 0.15-0.25 m behind the laser.
 WORLD = """

@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 
 from dynslam.cli import main
-from dynslam.config_io import check_config, read_config, read_text
-from dynslam.detection import DetectorConfig
 from dynslam.errors import DynslamError
+from dynslam.io.config import check_config, read_config, read_text
+from dynslam.perception.detection import DetectorConfig
 from dynslam.sim import DEFAULT_MAX_SCANS
 
 WORLD = """name = "{name}"

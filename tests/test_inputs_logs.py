@@ -18,7 +18,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 from dynslam.cli import main
-from dynslam.datasets import (
+from dynslam.errors import DynslamError, LogFormatError
+from dynslam.io.datasets import (
     DEFAULT_MAX_BEAMS,
     DEFAULT_MAX_LINE_BYTES,
     CarmenDataset,
@@ -27,7 +28,6 @@ from dynslam.datasets import (
     Scan,
     write_recording,
 )
-from dynslam.errors import DynslamError, LogFormatError
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 # A ROBOTLASER1 line of 3 beams, no remissions, stamp 12.25 (fields as the module docstring).
@@ -108,7 +108,7 @@ def test_a_line_beyond_max_line_bytes_is_refused_without_reading_it_whole(bomb: 
     )
     # The old reader held the whole line and a Python object a beam: 275 MB for this file.
     rss, _ = _peak_rss_kb(
-        "from dynslam.datasets import CarmenDataset\n"
+        "from dynslam.io.datasets import CarmenDataset\n"
         "try:\n"
         f"    list(CarmenDataset({str(bomb)!r}))\n"
         "except Exception as e:\n"
@@ -119,7 +119,7 @@ def test_a_line_beyond_max_line_bytes_is_refused_without_reading_it_whole(bomb: 
 
 def test_raised_limits_read_the_line_in_a_few_dozen_bytes_a_beam(bomb: Path) -> None:
     rss, out = _peak_rss_kb(
-        "from dynslam.datasets import CarmenDataset, ReadLimits\n"
+        "from dynslam.io.datasets import CarmenDataset, ReadLimits\n"
         f"(scan,) = CarmenDataset({str(bomb)!r}, limits=ReadLimits(3_000_000, 11_000_000))\n"
         "print(len(scan))\n"
     )

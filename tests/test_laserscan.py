@@ -9,8 +9,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from dynslam.datasets import Scan, open_dataset
 from dynslam.errors import DynslamError
+from dynslam.io.datasets import Scan, open_dataset
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -55,7 +55,7 @@ def test_from_a_plain_object() -> None:
 def test_a_real_message_gives_the_readers_scan() -> None:
     from rosbags.highlevel import AnyReader
 
-    from dynslam.detection import Detector, DetectorConfig
+    from dynslam.perception.detection import Detector, DetectorConfig
 
     bag = DATA / "people-stationary-robot.bag"
     expected = []

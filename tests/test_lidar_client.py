@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 from dynslam import _core
-from dynslam.datasets import Scan
-from dynslam.lidar import protocol as P
-from dynslam.lidar.client import LdOemClient
-from dynslam.lidar.emulator import ERROR_REPLY_MARK, LdOemEmulator, add_arguments, run
-from dynslam.lidar.protocol import LidarConnectionError, LidarDeviceError, LidarError, SensorMode
+from dynslam.cli.robot import _cmd_lidar_emulator, _lidar_emulator_arguments
+from dynslam.devices.lidar import protocol as P
+from dynslam.devices.lidar.client import LdOemClient
+from dynslam.devices.lidar.emulator import ERROR_REPLY_MARK, LdOemEmulator
+from dynslam.devices.lidar.protocol import LidarConnectionError, LidarDeviceError, LidarError, SensorMode
+from dynslam.io.datasets import Scan
 
 #: 20 Hz at 0.5 degrees is within the pulse caps over a 270-degree measuring area.
 FAST = {"motor_hz": 20, "step_deg": 0.5, "sectors": [(0.0, 269.5)]}
@@ -177,7 +178,7 @@ def test_garbage_and_corrupt_frames_are_dropped_and_counted(emu: LdOemEmulator, 
         emu.corrupt_after(3, count=2, what="checksum")
         emu.corrupt_after(6, what="payload")
         emu.garbage_after(8, 500)
-        with caplog.at_level("WARNING", logger="dynslam.lidar"):
+        with caplog.at_level("WARNING", logger="dynslam.devices.lidar"):
             got = list(c.profiles(12))
         stats = c.stats
     assert stats.reconnects == 0
@@ -287,7 +288,7 @@ def test_close_from_another_thread_ends_the_iterator(emu: LdOemEmulator) -> None
 
 
 def test_scans_feed_the_detector(emu: LdOemEmulator) -> None:
-    from dynslam.detection import Detector
+    from dynslam.perception.detection import Detector
 
     det = Detector()
     with client(emu, range_min=0.1, range_max=30.0, no_return=math.inf) as c:
@@ -298,9 +299,9 @@ def test_scans_feed_the_detector(emu: LdOemEmulator) -> None:
 
 def test_emulator_command_line_functions() -> None:
     parser = argparse.ArgumentParser()
-    add_arguments(parser)
+    _lidar_emulator_arguments(parser)
     args = parser.parse_args(["--port", "0", "--scenario", "static-scene", "--duration", "0.2"])
-    assert run(args) == 0
+    assert _cmd_lidar_emulator(args) == 0
 
 
 def test_emulator_validates_its_configuration() -> None:

@@ -10,10 +10,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from dynslam.datasets import Scan
-from dynslam.errors import DynslamError
-from dynslam.lidar import protocol as P
-from dynslam.lidar.protocol import (
+from dynslam.devices.lidar import protocol as P
+from dynslam.devices.lidar.protocol import (
     FrameDecoder,
     LidarProtocolError,
     MotorMode,
@@ -23,6 +21,8 @@ from dynslam.lidar.protocol import (
     encode_profile,
     parse_profile,
 )
+from dynslam.errors import DynslamError
+from dynslam.io.datasets import Scan
 
 #: The spec's worked examples (whole frames), with the request that makes each.
 WORKED = [

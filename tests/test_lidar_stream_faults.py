@@ -20,9 +20,9 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
-from dynslam.lidar import protocol as P
-from dynslam.lidar.client import LdOemClient
-from dynslam.lidar.protocol import LidarConnectionError, SensorMode
+from dynslam.devices.lidar import protocol as P
+from dynslam.devices.lidar.client import LdOemClient
+from dynslam.devices.lidar.protocol import LidarConnectionError, SensorMode
 
 #: Seconds after which a test's client is closed from another thread (ends a blocked iterator).
 WATCHDOG = 8.0

@@ -19,12 +19,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dynslam.cli.robot import _live_arguments
+from dynslam.devices.radio import Mode, lorasim, write_key_file
 from dynslam.errors import DynslamError
-from dynslam.live import LiveConfig, _Commander, add_arguments, run_live, simplify_path
+from dynslam.live import LiveConfig, run_live, simplify_path
+from dynslam.live.commander import Commander
+from dynslam.live.e2e import run_e2e
 from dynslam.navigation import NavStep
-from dynslam.robot import Mode, lorasim, write_key_file
-from dynslam.sim_robot import SimulatedRobot, run_e2e
-from dynslam.slam import Slam
+from dynslam.perception.slam import Slam
+from dynslam.sim.robot import SimulatedRobot
 
 WORLD = Path(__file__).parent / "data" / "e2e-room.toml"
 EMPTY_WORLD = Path(__file__).parent / "data" / "e2e-empty-room.toml"
@@ -217,7 +220,7 @@ def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> No
 
 def test_a_live_run_records_its_scans_and_writes_its_map(key_file: Path, tmp_path: Path) -> None:
     from dynslam.cli import main
-    from dynslam.datasets import CarmenDataset
+    from dynslam.io.datasets import CarmenDataset
 
     log_path, prefix = tmp_path / "run.log.gz", tmp_path / "maps" / "room"
     r = run_e2e(WORLD, GOAL, key_file, channel="t-record", watchdog_s=2.0, max_time=4.0, record_path=log_path,
@@ -249,14 +252,14 @@ def test_a_live_run_records_its_scans_and_writes_its_map(key_file: Path, tmp_pat
 
 
 def test_a_scan_the_log_cannot_hold_is_left_out_and_a_write_error_ends_only_the_recording(tmp_path: Path) -> None:
-    from dynslam.datasets import CarmenDataset, Scan
-    from dynslam.live import _Recorder
+    from dynslam.io.datasets import CarmenDataset, Scan
+    from dynslam.live.outputs import Recorder
 
     def scan(stamp: float, angles: list[float], origin: str) -> Scan:
         return Scan(ranges=np.full(len(angles), 2.0), angles=np.array(angles), stamp=stamp, range_max=30.0,
                     origin=origin)
 
-    rec = _Recorder(tmp_path / "r.log")
+    rec = Recorder(tmp_path / "r.log")
     rec.add(scan(1.0, [0.0, 0.1, 0.2], "p#1"), np.array([1.0, 2.0, 0.5]))
     rec.add(scan(2.0, [0.0, 0.1, 0.5], "p#2"), np.zeros(3))  # not evenly spaced
     rec.add(scan(3.0, [0.0, 0.1, 0.2], "p#3"), np.array([1.5, 2.0, 0.5]))
@@ -267,7 +270,7 @@ def test_a_scan_the_log_cannot_hold_is_left_out_and_a_write_error_ends_only_the_
     assert [s.stamp for s in back] == [1.0, 3.0]
     np.testing.assert_allclose(back[1].pose, [1.5, 2.0, 0.5])
     # A directory that is not there: no recording, an error naming the file, no exception.
-    missing = _Recorder(tmp_path / "no" / "such" / "r.log")
+    missing = Recorder(tmp_path / "no" / "such" / "r.log")
     missing.add(scan(1.0, [0.0, 0.1], "p#1"), np.zeros(3))
     missing.close()
     assert missing.written == 0 and missing.error is not None and "r.log" in missing.error
@@ -311,7 +314,7 @@ def _step(path=None, velocity=(0.0, 0.0), stopped=False, evasive=False, replan=N
 
 def test_commander_schedules_paths_stops_and_rate_limited_velocities() -> None:
     link = _FakeLink()
-    c = _Commander(link, LiveConfig())
+    c = Commander(link, LiveConfig())
     pose = np.array([0.0, 0.0, 0.0])
     line = np.column_stack([np.linspace(0, 5, 101), np.zeros(101)])
     c.update(_step(line, replan="start"), pose, 0.0)
@@ -357,7 +360,7 @@ def test_commander_schedules_paths_stops_and_rate_limited_velocities() -> None:
 
 def test_a_step_aside_that_cannot_be_sent_yet_stops_the_robot_at_once() -> None:
     link = _FakeLink()
-    c = _Commander(link, LiveConfig())
+    c = Commander(link, LiveConfig())
     # Heading +90 degrees: world (0.5, 0) is body (0, -0.5).
     pose = np.array([0.0, 0.0, math.pi / 2])
     c.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
@@ -386,10 +389,10 @@ def test_a_step_aside_that_cannot_be_sent_yet_stops_the_robot_at_once() -> None:
 
 
 def test_a_stale_step_aside_stops_while_a_command_is_in_flight_and_retries_a_refused_stop() -> None:
-    from dynslam.robot import DutyCycleExceeded
+    from dynslam.devices.radio import DutyCycleExceeded
 
     link = _FakeLink()
-    c = _Commander(link, LiveConfig())
+    c = Commander(link, LiveConfig())
     pose = np.array([0.0, 0.0, 0.0])
     in_flight = _FakePending()
     in_flight.done = False
@@ -400,7 +403,7 @@ def test_a_stale_step_aside_stops_while_a_command_is_in_flight_and_retries_a_ref
     assert link.sent[-1] == ("stop",) and c.stale_stops == 1
 
     refusing = _FakeLink()
-    c = _Commander(refusing, LiveConfig())
+    c = Commander(refusing, LiveConfig())
     c.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
 
     def refuse():
@@ -417,7 +420,7 @@ def test_a_stale_step_aside_stops_while_a_command_is_in_flight_and_retries_a_ref
 
     # Off, the robot keeps the old command until the interval is up.
     link2 = _FakeLink()
-    c2 = _Commander(link2, LiveConfig(stale_stop_change=None))
+    c2 = Commander(link2, LiveConfig(stale_stop_change=None))
     c2.update(_step(velocity=(0.5, 0.0), evasive=True), pose, 0.0)
     c2.update(_step(velocity=(-0.5, 0.0), evasive=True), pose, 0.3)
     assert len(link2.sent) == 1 and c2.stale_stops == 0
@@ -425,7 +428,7 @@ def test_a_stale_step_aside_stops_while_a_command_is_in_flight_and_retries_a_ref
 
 def test_the_run_ends_only_with_the_robot_standing_at_the_goal() -> None:
     link = _FakeLink()
-    c = _Commander(link, LiveConfig())
+    c = Commander(link, LiveConfig())
     goal = (2.5, -0.5)
     c.update(_step([goal]), np.array([2.53, -0.76, 0.0]), 30.0)  # the goal alone, sent
     assert link.sent[-1] == ("path", [goal])
@@ -437,23 +440,23 @@ def test_the_run_ends_only_with_the_robot_standing_at_the_goal() -> None:
 
 
 def test_the_last_bit_to_the_goal_keeps_the_0_5_m_rule_and_the_steps_aside() -> None:
-    from dynslam.live import _settle
+    from dynslam.live.commander import settle
 
     link = _FakeLink()
-    c = _Commander(link, LiveConfig())
+    c = Commander(link, LiveConfig())
     goal = (2.5, -0.5)
     here = np.array([2.3, -0.5, 0.0])
-    assert not _settle(c, _step(), goal, here, 0.0, (0.2, 0.0), 0.2, 0.3)
+    assert not settle(c, _step(), goal, here, 0.0, (0.2, 0.0), 0.2, 0.3)
     assert link.sent[-1] == ("path", [goal])  # the goal alone
     # A walker steps in: the 0.5 m rule stops the robot at once, and it does not count as resting.
-    assert not _settle(c, _step(stopped=True), goal, here, 0.2, (0.2, 0.0), 0.2, 0.3)
+    assert not settle(c, _step(stopped=True), goal, here, 0.2, (0.2, 0.0), 0.2, 0.3)
     assert link.sent[-1] == ("stop",)
-    assert not _settle(c, _step(velocity=(0.0, 0.5), evasive=True), goal, here, 2.0, (0.0, 0.0), 0.0, 0.3)
+    assert not settle(c, _step(velocity=(0.0, 0.5), evasive=True), goal, here, 2.0, (0.0, 0.0), 0.0, 0.3)
     assert link.sent[-1] == ("velocity", (0.0, 0.5, 0.0))
     # Clear again: the goal goes out again, and the robot rests there a second after.
-    assert not _settle(c, _step(), goal, here, 3.0, (0.0, 0.0), 0.0, 0.3)
+    assert not settle(c, _step(), goal, here, 3.0, (0.0, 0.0), 0.0, 0.3)
     assert link.sent[-1] == ("path", [goal])
-    assert _settle(c, _step(), goal, np.array([2.48, -0.5, 0.0]), 4.5, (0.0, 0.0), 0.0, 0.3)
+    assert settle(c, _step(), goal, np.array([2.48, -0.5, 0.0]), 4.5, (0.0, 0.0), 0.0, 0.3)
 
 
 def test_the_summary_formats_whatever_way_the_run_ended() -> None:
@@ -492,10 +495,10 @@ def test_slam_can_forget_its_scans() -> None:
 
 
 def test_command_line_arguments(key_file: Path) -> None:
-    from dynslam import sim_robot
+    from dynslam.cli.robot import _sim_robot_arguments
 
     p = argparse.ArgumentParser()
-    add_arguments(p)
+    _live_arguments(p)
     args = p.parse_args(["--lidar", "127.0.0.1:5000", "--radio", "lorasim://x?side=host", "--key-file",
                          str(key_file), "--goal", "1,2"])
     assert args.goal == "1,2" and not args.explore
@@ -505,10 +508,10 @@ def test_command_line_arguments(key_file: Path) -> None:
     with pytest.raises(SystemExit):
         p.parse_args(["--lidar", "h:1", "--radio", "r"])  # neither --goal nor --explore
     q = argparse.ArgumentParser()
-    sim_robot.add_arguments(q)
+    _sim_robot_arguments(q)
     a = q.parse_args(["--radio", "lorasim://x?side=robot", "--world", str(WORLD), "--duration", "0.5"])
     assert a.watchdog == 2.0 and a.lidar_port == 49152
-    from dynslam.live import run as live_run
+    from dynslam.cli.robot import _cmd_live as live_run
 
     bad = p.parse_args(["--lidar", "nohost", "--radio", "r", "--goal", "1,2"])
     with pytest.raises(DynslamError, match="HOST:PORT"):
@@ -533,8 +536,8 @@ def test_unreachable_lidar_ends_the_run_with_an_error(key_file: Path) -> None:
 
 
 def test_a_lidar_port_out_of_range_is_refused_before_anything_starts() -> None:
+    from dynslam.cli.robot import _host_port
     from dynslam.errors import DynslamError
-    from dynslam.live import _host_port
 
     assert _host_port("10.0.0.2:2111") == ("10.0.0.2", 2111)
     for bad in ("h:0", "h:99999", "h:-1"):

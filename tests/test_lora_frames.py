@@ -12,9 +12,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dynslam import DynslamError
-from dynslam.robot import frames as fr
-from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
-from dynslam.robot.frames import (
+from dynslam.devices.radio import frames as fr
+from dynslam.devices.radio.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
+from dynslam.devices.radio.frames import (
     Ack,
     AckResult,
     CounterFileError,
@@ -39,7 +39,7 @@ from dynslam.robot.frames import (
     encode_frame,
     frame_ref,
 )
-from dynslam.robot.keys import KeyFileError, load_key, write_key_file
+from dynslam.devices.radio.keys import KeyFileError, load_key, write_key_file
 
 KEY = os.urandom(32)
 

@@ -17,12 +17,12 @@ from typing import Any
 import pytest
 import serial
 
-import dynslam.robot  # noqa: F401  (registers lorasim://)
-from dynslam.robot import lorasim
-from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
-from dynslam.robot.frames import Heartbeat, Mode, Velocity, encode_frame
-from dynslam.robot.link import CommandLink, LinkStats
-from dynslam.robot.robot_side import RobotEndpoint, RobotStats, Twist
+from dynslam.devices.radio import lorasim
+import dynslam.devices.radio  # noqa: F401  (registers lorasim://)
+from dynslam.devices.radio.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
+from dynslam.devices.radio.frames import Heartbeat, Mode, Velocity, encode_frame
+from dynslam.devices.radio.link import CommandLink, LinkStats
+from dynslam.devices.radio.robot_side import RobotEndpoint, RobotStats, Twist
 
 KEY = os.urandom(32)
 DT = 0.005
@@ -94,7 +94,7 @@ class Rig:
 
 
 def test_lorasim_is_a_pyserial_url() -> None:
-    assert "dynslam.robot" in serial.protocol_handler_packages
+    assert "dynslam.devices.radio" in serial.protocol_handler_packages
     lorasim.reset("url")
     a = serial.serial_for_url("lorasim://url?loss=0.1&sf=9&seed=3&delay=0.01&corrupt=0.001")
     b = serial.serial_for_url("lorasim://url")
@@ -287,7 +287,7 @@ def test_waypoint_headings_are_reached() -> None:
 
 def test_out_of_order_chunk_is_refused() -> None:
     rig = Rig("wpref")
-    from dynslam.robot.frames import Waypoints
+    from dynslam.devices.radio.frames import Waypoints
 
     p = rig.link._enqueue(Waypoints(99, 3, True, ((1.0, 1.0, None),)))
     rig.run(2.0, until=lambda: p.done)
@@ -503,7 +503,7 @@ def test_threads_in_real_time() -> None:
 
 
 def test_latency_samples_are_bounded_keeping_the_latest():
-    from dynslam.robot.link import LATENCY_SAMPLES, LinkStats
+    from dynslam.devices.radio.link import LATENCY_SAMPLES, LinkStats
 
     stats = LinkStats()
     for k in range(LATENCY_SAMPLES + 50):

@@ -17,9 +17,9 @@ from typing import Any
 import pytest
 import serial
 
-import dynslam.robot  # noqa: F401  (registers lorasim://)
-from dynslam.robot import lorasim
-from dynslam.robot.frames import (
+from dynslam.devices.radio import lorasim
+import dynslam.devices.radio  # noqa: F401  (registers lorasim://)
+from dynslam.devices.radio.frames import (
     HANDSHAKE_TYPES,
     JoinAccept,
     JoinRequest,
@@ -33,9 +33,9 @@ from dynslam.robot.frames import (
     decode_frame,
     encode_frame,
 )
-from dynslam.robot.link import CommandLink
-from dynslam.robot.robot_side import RobotEndpoint, Twist
-from dynslam.robot.session import hkdf_sha256, session_id, session_key
+from dynslam.devices.radio.link import CommandLink
+from dynslam.devices.radio.robot_side import RobotEndpoint, Twist
+from dynslam.devices.radio.session import hkdf_sha256, session_id, session_key
 
 KEY = os.urandom(32)
 DT = 0.005

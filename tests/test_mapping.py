@@ -1,4 +1,4 @@
-"""``dynslam.mapping.build_map``: occupancy maps with and without dynamic-object removal.
+"""``dynslam.perception.occupancy.build_map``: occupancy maps with and without dynamic-object removal.
 
 The ghost metric of the issue: on the simulated busy hall, count the occupied cells that only
 movers can explain — farther than 0.15 m from every wall, circle and box of the world spec — in
@@ -30,10 +30,10 @@ import numpy as np
 import pytest
 
 from dynslam import sim
-from dynslam.datasets import Scan
-from dynslam.detection import Detector
 from dynslam.errors import DynslamError
-from dynslam.mapping import build_map, dynamic_mask
+from dynslam.io.datasets import Scan
+from dynslam.perception.detection import Detector
+from dynslam.perception.occupancy import build_map, dynamic_mask
 
 SEEDS = (0, 1)
 BOUNDS = (-15.5, -10.5, 15.5, 10.5)  # the busy hall's walls with a margin
@@ -195,7 +195,7 @@ def test_build_map_pose_errors() -> None:
 
 
 def test_both_passes_exclude_nearly_all_mover_beams_and_no_structure() -> None:
-    from dynslam.mapping import _dynamic_masks
+    from dynslam.perception.occupancy import _dynamic_masks
 
     _spec, pairs = _busy_hall(0)
     scans = [s for s, _ in pairs]

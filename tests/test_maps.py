@@ -1,4 +1,4 @@
-"""Occupancy grids from the simulator, and the map files of dynslam.maps (PGM/YAML, IEEE 1873,
+"""Occupancy grids from the simulator, and the map files of dynslam.io.mapfiles (PGM/YAML, IEEE 1873,
 PNG)."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 
 from dynslam import _core, sim
 from dynslam.errors import DynslamError, LogFormatError
-from dynslam.maps import (
+from dynslam.io.mapfiles import (
     FREE_PIXEL,
     OCCUPIED_PIXEL,
     UNKNOWN_PIXEL,
@@ -455,7 +455,7 @@ def test_ros_map_reader_takes_map_server_files_written_by_hand(tmp_path: Path) -
 
 
 def test_written_maps_are_cropped_to_the_known_area(tmp_path: Path) -> None:
-    from dynslam.maps import crop_map, map_file_names, write_map_files
+    from dynslam.io.mapfiles import crop_map, map_file_names, write_map_files
 
     classes = np.full((40, 50), -1, dtype=np.int8)
     classes[10:20, 22:30] = 0
@@ -488,7 +488,7 @@ def test_written_maps_are_cropped_to_the_known_area(tmp_path: Path) -> None:
 def test_map_formats_and_the_gzipped_ieee1873(static_grid: _core.OccupancyGrid, tmp_path: Path) -> None:
     import gzip
 
-    from dynslam.maps import parse_map_formats, write_map_files
+    from dynslam.io.mapfiles import parse_map_formats, write_map_files
 
     assert parse_map_formats("ros,png,ieee1873") == ("ros", "png", "ieee1873")
     with pytest.raises(DynslamError, match="map format 'tiff' is not one of ros, png, ieee1873"):

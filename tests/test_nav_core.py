@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import dynslam
 from dynslam import _core
+import dynslam
 
 RES = 0.1
 

@@ -16,7 +16,7 @@ import pytest
 
 from dynslam.cli import main
 from dynslam.errors import DynslamError
-from dynslam.outputs import check_outputs, replacing, write_text
+from dynslam.io.outputs import check_outputs, replacing, write_text
 
 ENOSPC = "No space left on device"
 
@@ -161,8 +161,8 @@ def full_disk(monkeypatch: pytest.MonkeyPatch):
         return fake_open(self, mode, *args, **kwargs) if "w" in mode else real_open(self, mode, *args, **kwargs)
 
     # The JSON Lines and poses writers call open(); everything else opens through pathlib.
-    monkeypatch.setattr("dynslam.evaluation.open", fake_open, raising=False)
-    monkeypatch.setattr("dynslam.slam_eval.open", fake_open, raising=False)
+    monkeypatch.setattr("dynslam.eval.detections.open", fake_open, raising=False)
+    monkeypatch.setattr("dynslam.eval.slam.open", fake_open, raising=False)
     monkeypatch.setattr(pathlib.Path, "open", path_open)
     return names.append
 
@@ -237,8 +237,8 @@ def no_work(monkeypatch: pytest.MonkeyPatch) -> None:
     def fail(*args: object, **kwargs: object) -> None:
         raise AssertionError("the work started before the outputs were checked")
 
-    monkeypatch.setattr("dynslam.datasets.open_dataset", fail)
-    monkeypatch.setattr("dynslam.sim.iter_scans", fail)
+    monkeypatch.setattr("dynslam.io.datasets.open_dataset", fail)
+    monkeypatch.setattr("dynslam.sim.world.iter_scans", fail)
 
 
 @pytest.mark.parametrize(

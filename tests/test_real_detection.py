@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynslam.datasets import open_dataset, read_person_labels, unpacked_bag
 from dynslam.errors import DynslamError, LogFormatError
-from dynslam.persistence import PosedPoints, persistent_places, structure_cells, structure_coverage
+from dynslam.io.datasets import open_dataset, read_person_labels, unpacked_bag
+from dynslam.perception.persistence import PosedPoints, persistent_places, structure_cells, structure_coverage
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"

@@ -11,7 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dynslam.datasets import (
+from dynslam.errors import DynslamError, LogFormatError
+from dynslam.io.datasets import (
     FORMAT_TAG,
     MAX_STAMP,
     CarmenDataset,
@@ -20,7 +21,6 @@ from dynslam.datasets import (
     open_dataset,
     write_recording,
 )
-from dynslam.errors import DynslamError, LogFormatError
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -13,8 +13,8 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from dynslam.datasets import ReadStats, RosbagDataset, open_dataset
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.io.datasets import ReadStats, RosbagDataset, open_dataset
 
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dynslam import DynslamError, _core, sim
-from dynslam.datasets import open_dataset
+from dynslam.io.datasets import open_dataset
 
 SCENARIOS = sim.scenario_names()
 #: Farthest a hit centroid can lie from a person's centre: legs swing ~0.2 m forward and stand

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from dynslam import DynslamError, _core, sim
-from dynslam.datasets import Scan, open_dataset
-from dynslam.slam import Slam, default_config, run_slam
+from dynslam.io.datasets import Scan, open_dataset
+from dynslam.perception.slam import Slam, default_config, run_slam
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 FR079 = DATA / "fr079-corrected.log.gz"
@@ -204,8 +204,8 @@ def test_fr079_first_600_scans_against_the_relations() -> None:
 
 
 def test_slam_gives_its_map_as_an_array_with_origin_and_resolution() -> None:
-    import dynslam
     from dynslam import sim
+    import dynslam
 
     simulator = sim.load_simulator("static-scene", 0, noise="ideal")
     slam = dynslam.Slam()

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from dynslam.cli import main
-from dynslam.datasets import Scan, open_dataset
 from dynslam.errors import DynslamError
-from dynslam.mapping import DEFAULT_MAX_MAP_CELLS, build_map, check_map_size, map_extent
-from dynslam.slam import Slam
+from dynslam.io.datasets import Scan, open_dataset
+from dynslam.perception.occupancy import DEFAULT_MAX_MAP_CELLS, build_map, check_map_size, map_extent
+from dynslam.perception.slam import Slam
 
 #: The settings before the check: every match trusted, no speed limits.
 TRUSTING = {"min_constraint": 0.0, "max_speed": 1e4, "max_turn_rate": 1e6, "fallback_decay": 1e6}

@@ -25,9 +25,9 @@ import numpy as np
 import pytest
 
 from dynslam.cli import main
-from dynslam.evaluation import evaluate
-from dynslam.maps import read_ieee1873, read_ros_map
-from dynslam.slam_eval import absolute_trajectory_error, read_poses
+from dynslam.eval.detections import evaluate
+from dynslam.eval.slam import absolute_trajectory_error, read_poses
+from dynslam.io.mapfiles import read_ieee1873, read_ros_map
 
 
 @pytest.fixture(scope="module")

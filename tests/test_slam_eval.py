@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dynslam.errors import DynslamError, LogFormatError
-from dynslam.slam_eval import (
+from dynslam.eval.slam import (
     FR079_OFFSET,
     RelationErrors,
     absolute_trajectory_error,
@@ -84,7 +84,7 @@ def true_relations(
 @pytest.fixture(scope="module")
 def fr079_poses(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A POSES file of the FR079 log's own (GMapping-corrected) laser poses and ipc stamps."""
-    from dynslam.datasets import open_dataset
+    from dynslam.io.datasets import open_dataset
 
     ds = open_dataset(shared("fr079-corrected.log.gz"))
     stamps, poses = [], []

@@ -1,4 +1,4 @@
-"""Trajectory files for evo (TUM, KITTI) and the base's poses (dynslam.trajectories), and
+"""Trajectory files for evo (TUM, KITTI) and the base's poses (dynslam.eval.trajectories), and
 ``dynslam slam --format/--frame`` on a log that gives the laser's offset."""
 
 from __future__ import annotations
@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 
 from dynslam.cli import main
-from dynslam.datasets import CarmenDataset, write_robotlaser1
 from dynslam.errors import DynslamError, LogFormatError
-from dynslam.geometry import between, compose
-from dynslam.trajectories import (
+from dynslam.eval.trajectories import (
     base_poses,
     laser_offset,
     read_trajectory,
     write_trajectory,
 )
+from dynslam.geometry import between, compose
+from dynslam.io.datasets import CarmenDataset, write_robotlaser1
 
 
 def _random_trajectory(n: int = 50, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +87,7 @@ def test_kitti_is_what_evo_reads(tmp_path: Path) -> None:
 
 
 def test_poses_format_and_streams(tmp_path: Path) -> None:
-    from dynslam.slam_eval import read_poses
+    from dynslam.eval.slam import read_poses
 
     stamps, poses = _random_trajectory(5)
     write_trajectory(tmp_path / "p.txt", stamps, poses, "poses")

@@ -194,7 +194,7 @@ def test_grid_to_grey():
 
 def test_summary_png(tmp_path):
     pytest.importorskip("matplotlib")
-    from dynslam.summary import write_summary_png
+    from dynslam.viz.summary import write_summary_png
 
     out = write_summary_png(_run(), tmp_path / "sub" / "summary.png")
     data = out.read_bytes()
@@ -217,7 +217,7 @@ def test_summary_png(tmp_path):
 
 
 def test_summary_table():
-    from dynslam.summary import format_summary_table
+    from dynslam.viz.summary import format_summary_table
 
     one = format_summary_table({"collisions": 0, "goal_reached": True, "coverage": 0.4213})
     lines = one.splitlines()

@@ -101,7 +101,7 @@ class RunRecord:
     goals: list[tuple[float, float]]
     #: Where the robot stopped for an object (x, y).
     stops: list[tuple[float, float]]
-    #: The metrics of the run (see dynslam.closed_loop.RunMetrics.to_dict()).
+    #: The metrics of the run (see dynslam.sim.closed_loop.RunMetrics.to_dict()).
     metrics: dict[str, Any]
     #: A title for pictures.
     title: str = ""

@@ -214,7 +214,7 @@ class OccupancyGrid:
 
 @final
 class Slam:
-    """The streaming 2D SLAM of the Rust core (see dynslam.slam)."""
+    """The streaming 2D SLAM of the Rust core (see dynslam.perception.slam)."""
 
     def __new__(cls, config_json: str = "{}", source: str = "config") -> Self: ...
     def config_json(self) -> str: ...

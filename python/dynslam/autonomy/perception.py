@@ -11,13 +11,13 @@ from typing import Any
 import numpy as np
 
 from dynslam import _core
-from dynslam.datasets import Scan
-from dynslam.detection import Detector, DetectorConfig, DynamicObject
 from dynslam.errors import DynslamError
 from dynslam.geometry import compose
-from dynslam.mapping import dynamic_mask
+from dynslam.io.datasets import Scan
 from dynslam.navigation import Navigator
-from dynslam.slam import Slam
+from dynslam.perception.detection import Detector, DetectorConfig, DynamicObject
+from dynslam.perception.occupancy import dynamic_mask
+from dynslam.perception.slam import Slam
 
 __all__ = ["Perception", "Perceived"]
 

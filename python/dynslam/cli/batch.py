@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dynslam.config_io import read_text
-from dynslam.datasets import log_name
 from dynslam.errors import DynslamError
+from dynslam.io.config import read_text
+from dynslam.io.datasets import log_name
 
 __all__ = ["COMMANDS", "Task", "load_spec", "run_task", "run_batch", "write_table"]
 
@@ -204,7 +204,7 @@ def _cell(value: Any) -> Any:
 
 
 def _detector_config(params: dict[str, Any], source: str) -> Any:
-    from dynslam.detection import DetectorConfig
+    from dynslam.perception.detection import DetectorConfig
 
     data: dict[str, Any] = {}
     for key, value in params.items():
@@ -220,9 +220,9 @@ def _detector_config(params: dict[str, Any], source: str) -> Any:
 def _detect(task: Task) -> dict[str, Any]:
     import numpy as np
 
-    from dynslam.datasets import open_dataset
-    from dynslam.detection import detect_log
-    from dynslam.evaluation import evaluate, write_detections
+    from dynslam.eval.detections import evaluate, write_detections
+    from dynslam.io.datasets import open_dataset
+    from dynslam.perception.detection import detect_log
 
     config = _detector_config(task.params, task.key())
     fixed = task.params.get("poses") == "fixed"
@@ -249,9 +249,9 @@ def _detect(task: Task) -> dict[str, Any]:
 
 
 def _slam(task: Task) -> dict[str, Any]:
-    from dynslam.datasets import open_dataset
-    from dynslam.slam import Slam
-    from dynslam.slam_eval import evaluate_files, write_poses
+    from dynslam.eval.slam import evaluate_files, write_poses
+    from dynslam.io.datasets import open_dataset
+    from dynslam.perception.slam import Slam
 
     settings = {k.removeprefix("slam."): v for k, v in task.params.items() if k.startswith("slam.")}
     slam = Slam(settings, keep_scans=False)
@@ -279,7 +279,7 @@ def _slam(task: Task) -> dict[str, Any]:
 
 
 def _closed_loop(task: Task) -> dict[str, Any]:
-    from dynslam.closed_loop import ClosedLoopConfig, run
+    from dynslam.sim.closed_loop import ClosedLoopConfig, run
 
     run_settings = {k.removeprefix("run."): v for k, v in task.params.items() if k.startswith("run.")}
     goal = task.params.get("goal")
@@ -386,7 +386,7 @@ def write_table(rows: list[dict[str, Any]], out: str | Path) -> list[Path]:
     import csv
     import io
 
-    from dynslam.outputs import write_bytes, write_text
+    from dynslam.io.outputs import write_bytes, write_text
 
     columns = list(dict.fromkeys(k for row in rows for k in row))
     base = Path(out)

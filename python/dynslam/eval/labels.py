@@ -4,7 +4,7 @@ A laser that does not move sees the same static surface along each beam in every
 clearly shorter than that surface comes from something in front of it. For a log without hand
 labels (the ``people-stationary-robot.bag`` of the shared data, say) this gives a labelled real
 test for detection: :func:`label_stationary` derives, and :func:`write_labels` writes, a truth
-file of the simulator's format (``dynslam-truth/1``) that :func:`dynslam.evaluation.load_truth`
+file of the simulator's format (``dynslam-truth/1``) that :func:`dynslam.eval.detections.load_truth`
 reads and ``dynslam eval`` scores detections against.
 
 Frame. The sensor is taken to stand still at the origin: every scan's pose is ``[0, 0, 0]`` and
@@ -97,9 +97,9 @@ from typing import Any
 import numpy as np
 
 from dynslam import _core
-from dynslam.datasets import Dataset, Scan, open_dataset
 from dynslam.errors import DynslamError
-from dynslam.outputs import write_text
+from dynslam.io.datasets import Dataset, Scan, open_dataset
+from dynslam.io.outputs import write_text
 
 __all__ = [
     "LABELLING_METHOD",
@@ -115,12 +115,12 @@ __all__ = [
 #: Format tag of the truth files written here (that of the simulator's truth).
 TRUTH_FORMAT = "dynslam-truth/1"
 #: Name of the method in a truth file's ``labelling`` section.
-LABELLING_METHOD = "dynslam.background/1: per-beam background of a stationary laser"
+LABELLING_METHOD = "dynslam.eval.labels/1: per-beam background of a stationary laser"
 
 # Labels below zero, as in the simulator's truth.
 _STATIC = -1
 _NO_RETURN = -2
-# What the scoring rule counts (dynslam.evaluation.score's defaults), for the summary.
+# What the scoring rule counts (dynslam.eval.detections.score's defaults), for the summary.
 _COUNTED_SPEED = 0.2
 _COUNTED_HITS = 5
 # The most a stationary log's poses may move before it is refused.
@@ -389,9 +389,9 @@ def label_stationary(
 ) -> dict[str, Any]:
     """The truth dict (``dynslam-truth/1``) of a stationary laser's log, labelled by background.
 
-    ``dataset_or_path`` is a log path (opened with :func:`~dynslam.datasets.open_dataset` and
-    ``dataset_options``), a :class:`~dynslam.datasets.Dataset`, or an iterable of
-    :class:`~dynslam.datasets.Scan`. Parameters (module docstring for the method):
+    ``dataset_or_path`` is a log path (opened with :func:`~dynslam.io.datasets.open_dataset` and
+    ``dataset_options``), a :class:`~dynslam.io.datasets.Dataset`, or an iterable of
+    :class:`~dynslam.io.datasets.Scan`. Parameters (module docstring for the method):
 
     - ``margin``: how much shorter than the background a return must be to be foreground (m);
     - ``min_beams``: objects of fewer foreground beams are noise and labelled static;
@@ -407,7 +407,7 @@ def label_stationary(
 
     Poses are all ``[0, 0, 0]``: the truth's global frame is the laser frame. The truth holds a
     ``labelling`` section with the method, these parameters, the measured background statistics
-    and counts; :func:`dynslam.evaluation.load_truth` ignores it.
+    and counts; :func:`dynslam.eval.detections.load_truth` ignores it.
     """
     if not (margin >= 0 and window > 0 and cluster_distance > 0 and gate > 0 and max_speed >= 0):
         raise DynslamError(

@@ -1,6 +1,6 @@
 """Trajectory files for other tools: TUM and KITTI as ``evo`` reads them, and the base's poses.
 
-dynslam's own poses file (:func:`dynslam.slam_eval.write_poses`) holds ``stamp x y theta`` of the
+dynslam's own poses file (:func:`dynslam.eval.slam.write_poses`) holds ``stamp x y theta`` of the
 *laser*. Tools such as ``evo_traj`` and ``evo_ape`` (https://github.com/MichaelGrupp/evo) read
 3D trajectories instead; :func:`write_trajectory` writes the planar poses as:
 
@@ -23,8 +23,8 @@ The base's poses
 A laser log gives the laser's poses; the robot's base sits at a fixed offset from the laser
 (the mounting). Where the log gives both (a CARMEN ``ROBOTLASER1`` line holds ``laser_x ...`` and
 ``robot_x ...``; a bag's odometry gives the base and its tf the base→laser transform), each
-scan's :attr:`~dynslam.datasets.Scan.pose` is the laser's pose and
-:attr:`~dynslam.datasets.Scan.odometry` the base's, and the mounting is
+scan's :attr:`~dynslam.io.datasets.Scan.pose` is the laser's pose and
+:attr:`~dynslam.io.datasets.Scan.odometry` the base's, and the mounting is
 ``odometry⁻¹ ∘ pose`` (:func:`laser_offset`, which checks that it stays the same). The base's
 pose is then ``laser ∘ mounting⁻¹`` (:func:`base_poses`).
 """
@@ -39,8 +39,8 @@ from typing import IO, Literal
 import numpy as np
 
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.eval.slam import check_trajectory
 from dynslam.geometry import between, compose, wrap
-from dynslam.slam_eval import check_trajectory
 
 __all__ = [
     "TRAJECTORY_FORMATS",

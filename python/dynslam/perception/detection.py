@@ -17,9 +17,9 @@ from typing import Any, Literal
 import numpy as np
 
 from dynslam import _core
-from dynslam.datasets import Scan
-from dynslam.config_io import read_config
 from dynslam.errors import DynslamError
+from dynslam.io.config import read_config
+from dynslam.io.datasets import Scan
 
 __all__ = ["DetectionRun", "Detector", "DetectorConfig", "DynamicObject", "TrackerConfig", "detect_log"]
 

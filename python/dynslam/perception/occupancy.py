@@ -1,7 +1,7 @@
 """Occupancy maps from scans and their poses, optionally without the returns of moving objects.
 
 :func:`build_map` integrates every scan into a :class:`dynslam._core.OccupancyGrid` at its pose.
-With ``remove_dynamic`` (the default) a :class:`~dynslam.detection.Detector` runs over the same
+With ``remove_dynamic`` (the default) a :class:`~dynslam.perception.detection.Detector` runs over the same
 scans at the same poses, and the beams whose returns fall on a detected dynamic object are
 passed to the grid as ``exclude``: their end cells get no "occupied" evidence, but the cells they
 cross are still cleared, so a person walking through a corridor leaves free space behind instead
@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from dynslam import _core
-from dynslam.datasets import Scan
-from dynslam.detection import Detector, DetectorConfig, DynamicObject
 from dynslam.errors import DynslamError
+from dynslam.io.datasets import Scan
+from dynslam.perception.detection import Detector, DetectorConfig, DynamicObject
 
 __all__ = ["DEFAULT_MAX_MAP_CELLS", "MapStats", "build_map", "check_map_size", "dynamic_mask", "map_extent"]
 

@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from dynslam import _core
-from dynslam.datasets import Scan
 from dynslam.errors import DynslamError
+from dynslam.io.datasets import Scan
 
 __all__ = ["Slam", "default_config", "run_slam"]
 
@@ -135,7 +135,7 @@ class Slam:
         numpy array (row 0 at the bottom), with ``origin`` (x, y of the lower-left corner) and
         ``resolution`` (metres a cell).
         """
-        from dynslam.mapping import build_map
+        from dynslam.perception.occupancy import build_map
 
         if not self.keep_scans:
             raise DynslamError("occupancy_map() needs the scans: this Slam was made with keep_scans=False")

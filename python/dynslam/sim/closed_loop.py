@@ -20,14 +20,15 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 
 from dynslam import _core
-from dynslam.detection import DetectorConfig
+from dynslam.autonomy.perception import Perception
 from dynslam.errors import DynslamError
 from dynslam.geometry import compose, pose_tuple, rotate, to_body
+from dynslam.io.worlds import load_simulator
 from dynslam.navigation import Navigator, NavigationConfig
-from dynslam.pipeline import Perception
+from dynslam.perception.detection import DetectorConfig
+from dynslam.perception.slam import Slam
 from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord, RunRecord
-from dynslam.sim import load_simulator, to_scan
-from dynslam.slam import Slam
+from dynslam.sim.world import to_scan
 
 __all__ = ["ClosedLoopConfig", "RunMetrics", "RunResult", "StaticTruth", "run"]
 

@@ -4,13 +4,13 @@ LD-OEM emulator streaming what the robot's lidar sees, in real time, with ground
 :class:`SimulatedRobot` runs in background threads:
 
 - the *physics* thread, every ``1 / rate_hz`` s of wall time: polls the
-  :class:`~dynslam.robot.RobotEndpoint` (commands from the host, the watchdog), asks it for the
-  body-frame velocity (:meth:`~dynslam.robot.RobotEndpoint.velocity_for`: a velocity set-point,
+  :class:`~dynslam.devices.radio.RobotEndpoint` (commands from the host, the watchdog), asks it for the
+  body-frame velocity (:meth:`~dynslam.devices.radio.RobotEndpoint.velocity_for`: a velocity set-point,
   or its own waypoint follower, or zero) at the robot's true pose, and moves the simulator's
   sensor by it (:meth:`dynslam._core.Simulator.command`). Every scan interval of the world
   (0.1 s for a 10 Hz lidar) it takes a scan there (``Simulator.step()``: the people move on
   the world's clock, which thereby runs at wall-clock speed) and records the ground truth;
-- an :class:`~dynslam.lidar.LdOemEmulator` on ``lidar_host:lidar_port`` streaming exactly those
+- an :class:`~dynslam.devices.lidar.LdOemEmulator` on ``lidar_host:lidar_port`` streaming exactly those
   scans over TCP (one profile for each scan, paced by the physics thread; scans taken while no
   client streams are not sent, as a real device does not queue).
 
@@ -36,7 +36,6 @@ paths it prints, one for ``dynslam sim-robot --radio`` and one for ``dynslam liv
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -52,9 +51,9 @@ import numpy as np
 from dynslam.errors import DynslamError
 from dynslam.geometry import pose_tuple
 
-__all__ = ["E2EResult", "RobotTruth", "SimulatedRobot", "add_arguments", "run", "run_e2e"]
+__all__ = ["RobotTruth", "SimulatedRobot"]
 
-log = logging.getLogger("dynslam.sim_robot")
+log = logging.getLogger("dynslam.sim.robot")
 
 #: Footprint radius (m) of a person and of a cart in the collision metric (as closed_loop).
 PERSON_RADIUS = 0.25
@@ -120,10 +119,10 @@ class SimulatedRobot:
     ) -> None:
         import serial
 
-        import dynslam.robot  # noqa: F401 - registers lorasim://
-        from dynslam.lidar.emulator import LdOemEmulator
-        from dynslam.robot import RobotEndpoint
-        from dynslam.sim import load_simulator
+        from dynslam.devices.lidar.emulator import LdOemEmulator
+        from dynslam.devices.radio import RobotEndpoint
+        import dynslam.devices.radio  # noqa: F401 - registers lorasim://
+        from dynslam.io.worlds import load_simulator
 
         if not rate_hz > 0:
             raise DynslamError(f"rate_hz must be > 0, got {rate_hz}")
@@ -310,80 +309,6 @@ class SimulatedRobot:
         }
 
 
-@dataclass
-class E2EResult:
-    """One end-to-end run (:func:`run_e2e`)."""
-
-    #: The live loop's summary (:class:`dynslam.live.LiveSummary`).
-    live: Any
-    #: :meth:`SimulatedRobot.summary` at the end.
-    robot: dict
-    #: Whether the robot's true position ended within ``goal_tolerance`` of the goal.
-    reached: bool
-    #: Distance (m) from the robot's true final position to the goal.
-    goal_error: float
-    #: Wall seconds of the whole run.
-    wall_s: float
-    #: The robot's true tick log (see :attr:`RobotTruth.log`).
-    truth: np.ndarray
-
-
-def run_e2e(
-    world: str | Path,
-    goal: tuple[float, float],
-    key_file: str | Path,
-    *,
-    seed: int = 0,
-    loss: float = 0.0,
-    radio_seed: int = 1,
-    channel: str = "e2e",
-    watchdog_s: float = 2.0,
-    max_time: float = 60.0,
-    stop_event: threading.Event | None = None,
-    on_cycle: Any = None,
-    during: Any = None,
-    goal_tolerance: float | None = None,
-    people: str = "yielding",
-    **live_options: Any,
-) -> E2EResult:
-    """The live loop against a :class:`SimulatedRobot` in this process: the lidar over TCP on
-    127.0.0.1, the commands over the simulated modem ``lorasim://channel`` with ``loss`` on
-    both sides; ``people`` as for :class:`SimulatedRobot`. ``during(robot)`` runs in a thread alongside (fault injection);
-    ``live_options`` go to :class:`dynslam.live.LiveConfig`."""
-    from dynslam.live import LiveConfig, run_live
-    from dynslam.robot import load_key, lorasim
-
-    lorasim.reset(channel)
-    key = load_key(key_file)
-    opts = f"&loss={loss}" if loss else ""
-    robot = SimulatedRobot(
-        world, seed, key=key, radio_url=f"lorasim://{channel}?side=robot{opts}&seed={radio_seed + 1000}",
-        watchdog_s=watchdog_s, people=people,
-    )
-    t0 = time.monotonic()
-    robot.start()
-    helper = None
-    try:
-        config = LiveConfig(
-            lidar_host="127.0.0.1", lidar_port=robot.lidar_port,
-            radio_url=f"lorasim://{channel}?side=host{opts}&seed={radio_seed}", key_file=key_file,
-            mode="goal", goal=(float(goal[0]), float(goal[1])), start=robot.start_pose,
-            max_time=max_time, **live_options,
-        )
-        if during is not None:
-            helper = threading.Thread(target=during, args=(robot,), name="e2e-during", daemon=True)
-            helper.start()
-        summary = run_live(config, stop_event=stop_event, on_cycle=on_cycle)
-    finally:
-        robot.stop()
-        if helper is not None:
-            helper.join(5.0)
-        lorasim.reset(channel)
-    tol = config.navigation.goal_tolerance if goal_tolerance is None else goal_tolerance
-    err = math.dist(robot.pose[:2], goal)
-    return E2EResult(summary, robot.summary(), err <= tol, err, time.monotonic() - t0, robot.truth.array())
-
-
 def _start_pose(sim: Any) -> tuple[float, float, float]:
     """The world's sensor pose, or the start of its scripted path."""
     sensor = json.loads(sim.spec_json()).get("sensor", {})
@@ -392,76 +317,3 @@ def _start_pose(sim: Any) -> tuple[float, float, float]:
         return (float(path[0][0]), float(path[0][1]), 0.0)
     pose = sensor.get("pose", [0.0, 0.0, 0.0])
     return (float(pose[0]), float(pose[1]), float(pose[2]))
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line (wired in as `dynslam sim-robot` by dynslam.cli)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``dynslam sim-robot``."""
-    parser.add_argument("--world", default="demo-hall", help="built-in scenario or world file (.toml/.json)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the people's paths and the noise")
-    parser.add_argument("--lidar-host", default="127.0.0.1", help="address the lidar emulator listens on")
-    parser.add_argument("--lidar-port", type=int, default=49152, help="its TCP port (default 49152; 0: any)")
-    parser.add_argument(
-        "--radio", required=True,
-        help="the robot's modem: a serial device or pyserial URL (two processes: one end of a "
-        "socat pty pair; lorasim:// works only inside one process)",
-    )
-    parser.add_argument("--baudrate", type=int, default=9600, help="modem UART speed (default 9600)")
-    parser.add_argument("--key-file", type=Path, default=None, help="link key file (mode 0600); default $DYNSLAM_LORA_KEY(_FILE)")
-    parser.add_argument("--watchdog", type=float, default=2.0, help="robot watchdog in seconds (default 2)")
-    parser.add_argument("--rate", type=float, default=50.0, help="physics ticks per second (default 50)")
-    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
-    parser.add_argument("--status-interval", type=float, default=5.0, help="seconds between status lines")
-    parser.add_argument(
-        "--people", choices=("yielding", "oblivious"), default="yielding",
-        help="people and carts give way to the robot (default), or walk through it (worst case)",
-    )
-
-
-def run(args: argparse.Namespace) -> int:
-    """Runs the simulated robot until Ctrl-C (or ``--duration``); returns the exit status."""
-    import serial
-
-    import dynslam.robot  # noqa: F401
-    from dynslam.robot import load_key
-
-    key = load_key(args.key_file)
-    port: Any = args.radio
-    if not str(args.radio).startswith("lorasim://"):
-        port = serial.serial_for_url(args.radio, baudrate=args.baudrate, timeout=0)
-    robot = SimulatedRobot(
-        args.world, args.seed, key=key, lidar_host=args.lidar_host, lidar_port=args.lidar_port,
-        radio_url=port, watchdog_s=args.watchdog, rate_hz=args.rate, people=args.people,
-    )
-    robot.start()
-    print(
-        f"simulated robot in {robot.sim.name} at ({robot.start_pose[0]:.2f}, {robot.start_pose[1]:.2f}); "
-        f"lidar on {args.lidar_host}:{robot.lidar_port}, radio {args.radio}, watchdog {args.watchdog:g} s",
-        flush=True,
-    )
-    t0 = time.monotonic()
-    next_status = t0 + args.status_interval
-    try:
-        while args.duration is None or time.monotonic() - t0 < args.duration:
-            time.sleep(0.1)
-            now = time.monotonic()
-            if now >= next_status:
-                next_status += args.status_interval
-                s = robot.summary()
-                print(
-                    f"t {now - t0:6.1f} s  pose ({s['pose'][0]:6.2f}, {s['pose'][1]:6.2f})  "
-                    f"mode {s['mode']}  speed {robot.speed():.2f} m/s  min gap {s['min_gap_m']:.2f} m  "
-                    f"collisions {s['collisions']}  watchdog stops {s['watchdog_stops']}",
-                    flush=True,
-                )
-    except KeyboardInterrupt:
-        pass
-    finally:
-        robot.stop()
-        if port is not args.radio:
-            port.close()
-    print(json.dumps(robot.summary(), default=float), flush=True)
-    return 0

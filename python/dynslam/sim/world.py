@@ -1,7 +1,7 @@
 """Simulated runs: a scenario in, a CARMEN log and a ground-truth file out.
 
 The simulation itself (ray casting, movers, noise) runs in the Rust core; this module turns its
-scans into :class:`~dynslam.datasets.Scan` objects and writes files.
+scans into :class:`~dynslam.io.datasets.Scan` objects and writes files.
 """
 
 from __future__ import annotations
@@ -14,86 +14,19 @@ from pathlib import Path
 import numpy as np
 
 from dynslam import _core
-from dynslam.config_io import read_text
-from dynslam.datasets import RobotLaser1Writer, Scan
 from dynslam.errors import DynslamError
-from dynslam.outputs import cannot_write, check_outputs, write_text
+from dynslam.io.datasets import RobotLaser1Writer, Scan
+from dynslam.io.outputs import cannot_write, check_outputs, write_text
+from dynslam.io.worlds import DEFAULT_SCENARIO, load_simulator
 
-__all__ = [
-    "DEFAULT_MAX_SCANS",
-    "DEFAULT_SCENARIO",
-    "NOISE_MODELS",
-    "TRUTH_FORMAT",
-    "SimRun",
-    "check_name",
-    "load_simulator",
-    "scenario_names",
-    "simulate",
-    "truth_record",
-]
+__all__ = ["DEFAULT_MAX_SCANS", "TRUTH_FORMAT", "SimRun", "iter_scans", "simulate", "to_scan", "truth_record"]
 
-#: The scenario run when none is named.
-DEFAULT_SCENARIO: str = _core.DEFAULT_SCENARIO
 #: Format tag of the ground-truth files.
 TRUTH_FORMAT = "dynslam-truth/1"
 #: Most scans :func:`simulate` records unless told otherwise (``--max-scans``): over half an
 #: hour at 10 Hz, about 350 MB of log and truth at 720 beams. A world asking for more is more
 #: likely a typo than a plan, and would fill the disk.
 DEFAULT_MAX_SCANS = 20_000
-#: The lidar noise models a world's ``[lidar] noise`` (or the ``noise=`` override) may name:
-#: ``ideal`` (exact geometry and poses, the default) and ``realistic`` (range noise growing with
-#: range and incidence, mixed pixels, jitter, reflectivity dropouts, drifting logged poses).
-NOISE_MODELS: tuple[str, ...] = ("ideal", "realistic")
-
-
-def scenario_names() -> list[str]:
-    """Names of the built-in scenarios, the default first."""
-    return list(_core.scenario_names())
-
-
-def load_simulator(
-    scenario: str | Path, seed: int = 0, noise: str | None = None
-) -> _core.Simulator:
-    """A simulator for a built-in scenario name or a world file (``.toml`` or ``.json``).
-
-    ``noise`` (``"ideal"`` or ``"realistic"``) overrides the world's ``[lidar] noise``; ``None``
-    keeps it (``ideal`` unless the world says otherwise). A world file must be UTF-8 and its
-    ``name``, which names the output files, a plain file stem (see :func:`check_name`).
-    """
-    if seed < 0:
-        raise DynslamError(f"seed must be >= 0, got {seed}")
-    if noise is not None and noise not in NOISE_MODELS:
-        raise DynslamError(f"noise must be one of {', '.join(NOISE_MODELS)}, got {noise!r}")
-    path = Path(scenario)
-    if path.suffix.lower() in (".toml", ".json"):
-        text = read_text(path, "world file")
-        if path.suffix.lower() == ".toml":
-            sim = _core.Simulator.from_toml(text, str(path), seed, noise)
-        else:
-            sim = _core.Simulator.from_json(text, str(path), seed, noise)
-        check_name(sim.name, str(path))
-        return sim
-    return _core.Simulator.scenario(str(scenario), seed, noise)
-
-
-def check_name(name: str, source: str) -> None:
-    """Raise :class:`DynslamError` unless the world ``name`` is a plain file stem: the outputs are
-    ``NAME.clf`` and ``NAME.truth.json`` inside the output folder, so it must not be empty, start
-    with a dot (hidden files, ``..``), hold a path separator or a control character, or exceed
-    200 bytes (file names end at 255 with the suffixes added)."""
-    bad = [c for c in name if c in "/\\" or ord(c) < 32 or ord(c) == 127]
-    problem = (
-        "is empty" if not name
-        else "starts with '.'" if name.startswith(".")
-        else f"holds {bad[0]!r}" if bad
-        else "is longer than 200 bytes" if len(name.encode("utf-8")) > 200
-        else None
-    )  # fmt: skip
-    if problem is not None:
-        raise DynslamError(
-            f"{source}: name {name!r} {problem}; it names the output files NAME.clf and "
-            "NAME.truth.json, so it must be a plain file name"
-        )
 
 
 def to_scan(sim: _core.Simulator, s: _core.SimScan, angles: np.ndarray) -> Scan:
@@ -186,7 +119,7 @@ def simulate(
     ``noise`` overrides the world's lidar noise model (see :func:`load_simulator`). The log's
     poses are the logged ones (drifting odometry with ``realistic``), the truth file's the true
     ones. A scenario of more than ``max_scans`` scans is refused before anything is written, as
-    are outputs that cannot be written (:func:`dynslam.outputs.check_outputs`). The two files
+    are outputs that cannot be written (:func:`dynslam.io.outputs.check_outputs`). The two files
     replace the previous ones together, once both are complete, so that an error (a full disk)
     leaves the previous pair as it was and names the file.
     """

@@ -1,14 +1,14 @@
 """The robot's lidar over TCP: a SICK LD-OEM client, its binary protocol and an emulator.
 
-- :mod:`dynslam.lidar.protocol`: frames, requests, scan profiles (pure, no I/O);
-- :mod:`dynslam.lidar.client`: :class:`LdOemClient`, streaming with reconnection;
-- :mod:`dynslam.lidar.emulator`: :class:`LdOemEmulator`, a TCP server streaming simulated
+- :mod:`dynslam.devices.lidar.protocol`: frames, requests, scan profiles (pure, no I/O);
+- :mod:`dynslam.devices.lidar.client`: :class:`LdOemClient`, streaming with reconnection;
+- :mod:`dynslam.devices.lidar.emulator`: :class:`LdOemEmulator`, a TCP server streaming simulated
   scans, with fault-injection hooks for tests.
 """
 
-from dynslam.lidar.client import DeviceStatus, GlobalConfig, LdOemClient, SectorFunction, StreamStats
-from dynslam.lidar.emulator import LdOemEmulator
-from dynslam.lidar.protocol import (
+from dynslam.devices.lidar.client import DeviceStatus, GlobalConfig, LdOemClient, SectorFunction, StreamStats
+from dynslam.devices.lidar.emulator import LdOemEmulator
+from dynslam.devices.lidar.protocol import (
     FORMAT_RANGE,
     FORMAT_RANGE_ECHO,
     Frame,

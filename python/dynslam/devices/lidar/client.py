@@ -1,7 +1,7 @@
 """A TCP client for the SICK LD-OEM's binary protocol that survives a flaky link.
 
 :class:`LdOemClient` runs the reference driver's start-up sequence, streams scan profiles and
-hands them out as :class:`~dynslam.lidar.protocol.Profile` or :class:`~dynslam.datasets.Scan`
+hands them out as :class:`~dynslam.devices.lidar.protocol.Profile` or :class:`~dynslam.io.datasets.Scan`
 objects. Everything happens in the caller's thread (no background thread): the iterators read
 the socket when their queue is empty.
 
@@ -24,7 +24,7 @@ Faults:
 * Frames with a bad checksum are dropped and counted (:attr:`StreamStats.frames_dropped`),
   bytes between frames are skipped and counted (:attr:`StreamStats.garbage_bytes`), profiles
   that do not parse are dropped and counted (:attr:`StreamStats.profiles_bad`); all are logged
-  on the ``dynslam.lidar`` logger. A repeated PROFILECOUNT is dropped; gaps in PROFILECOUNT are
+  on the ``dynslam.devices.lidar`` logger. A repeated PROFILECOUNT is dropped; gaps in PROFILECOUNT are
   counted in :attr:`StreamStats.profiles_missed`.
 
 The client never sends SET_CONFIGURATION (which writes the device's flash) except from
@@ -43,8 +43,8 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
-from dynslam.lidar import protocol as P
-from dynslam.lidar.protocol import (
+from dynslam.devices.lidar import protocol as P
+from dynslam.devices.lidar.protocol import (
     Frame,
     FrameDecoder,
     LidarConnectionError,
@@ -58,7 +58,7 @@ from dynslam.lidar.protocol import (
 
 __all__ = ["DeviceStatus", "GlobalConfig", "LdOemClient", "SectorFunction", "StreamStats"]
 
-log = logging.getLogger("dynslam.lidar")
+log = logging.getLogger("dynslam.devices.lidar")
 
 _NAMES = {
     P.GET_IDENTIFICATION: "GET_IDENTIFICATION",
@@ -155,7 +155,7 @@ class SectorFunction:
 
 class LdOemClient:
     """Client of one LD-OEM at ``host:port`` (a port outside 1..65535, or an invalid option,
-    raises :class:`~dynslam.lidar.protocol.LidarError` here).
+    raises :class:`~dynslam.devices.lidar.protocol.LidarError` here).
 
     Timeouts in seconds: ``connect_timeout`` (1 s), ``reply_timeout`` (5 s), ``byte_timeout``
     between bytes of one frame (0.035 s), ``stream_timeout`` while streaming (default:
@@ -164,7 +164,7 @@ class LdOemClient:
     counted. ``max_bad_profiles`` (10: 0.5 to 2 s of profiles at the device's 5..20 Hz) is the
     number of unparseable profiles in a row that counts as a fault; fewer are dropped and
     counted only, so an occasional bad profile costs no reconnection. ``reconnect=False``
-    raises :class:`~dynslam.lidar.protocol.LidarConnectionError` instead of reconnecting;
+    raises :class:`~dynslam.devices.lidar.protocol.LidarConnectionError` instead of reconnecting;
     ``max_reconnect_attempts`` bounds consecutive failed attempts (None: no bound).
 
     Scans (:meth:`scans`) get ``range_min``/``range_max`` (the reference ROS node's 0.5 m and
@@ -666,7 +666,7 @@ class LdOemClient:
                 self._reader = None
 
     def scans(self, limit: int | None = None) -> Iterator:
-        """Like :meth:`profiles`, as :class:`dynslam.datasets.Scan` objects (index counted
+        """Like :meth:`profiles`, as :class:`dynslam.io.datasets.Scan` objects (index counted
         over the client's life, stamp in device seconds, unwrapped)."""
         for prof in self.profiles(limit):
             scan = prof.to_scan(

@@ -4,7 +4,7 @@
 keeps a device state (sensor mode, motor speed, angle step, measuring sectors) across
 connections, like a real device whose network link drops: a new connection replaces the old
 one (a single-client device) and streaming stops when its connection goes. Scans come from
-the simulator (:func:`dynslam.sim.load_simulator`), resampled (nearest beam) to the configured
+the simulator (:func:`dynslam.io.worlds.load_simulator`), resampled (nearest beam) to the configured
 angle step and measuring sectors, ranges quantised to 1/256 m, 0 for no return, and sent at
 the motor rate as ``83 01`` profile frames, one sector per measuring area.
 
@@ -25,7 +25,7 @@ Choices of the emulator where the spec is silent:
 * GET_IDENTIFICATION replies ``81 01`` followed by a NUL-terminated ASCII string.
 * The simulator loops: at its end it starts over (same seed).
 
-A closed loop (:class:`dynslam.sim_robot.SimulatedRobot`) gives its own ``simulator`` (whose
+A closed loop (:class:`dynslam.sim.robot.SimulatedRobot`) gives its own ``simulator`` (whose
 sensor pose the simulated robot moves) and a ``scan_source``: a callable returning the next
 scan to stream (a :class:`dynslam._core.SimScan`, or None to send nothing this turn); it may
 block until a fresh scan exists, which then paces the stream. The emulator never calls the
@@ -43,7 +43,6 @@ Fault hooks (for tests; each applies once, counted in profiles from the moment i
 
 from __future__ import annotations
 
-import argparse
 import logging
 import math
 import select
@@ -55,11 +54,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from dynslam.lidar import protocol as P
+from dynslam.devices.lidar import protocol as P
+from dynslam.io.worlds import load_simulator
 
-__all__ = ["ERROR_REPLY_MARK", "LdOemEmulator", "add_arguments", "run"]
+__all__ = ["ERROR_REPLY_MARK", "LdOemEmulator"]
 
-log = logging.getLogger("dynslam.lidar.emulator")
+log = logging.getLogger("dynslam.devices.lidar.emulator")
 
 #: Bytes [2..3] of an error reply.
 ERROR_REPLY_MARK = 0xFFFF
@@ -109,7 +109,7 @@ class _Superseded(Exception):
 class LdOemEmulator:
     """A fake LD-OEM on ``host:port`` (port 0: an ephemeral port, see :attr:`port`).
 
-    A port outside 0..65535 raises :class:`~dynslam.lidar.protocol.LidarError` here, and
+    A port outside 0..65535 raises :class:`~dynslam.devices.lidar.protocol.LidarError` here, and
     :meth:`start` raises it when it cannot listen (address in use, unknown host), naming
     ``host:port`` in both cases.
 
@@ -142,8 +142,6 @@ class LdOemEmulator:
         ticks = step_deg * 16
         if ticks < 2 or abs(ticks - round(ticks)) > 1e-9 or round(ticks) % 2:
             raise P.LidarError(f"angle step {step_deg} deg is not a positive multiple of 0.125")
-        from dynslam.sim import load_simulator
-
         self.seed = seed
         self.host = host
         self._req_port = port
@@ -715,46 +713,3 @@ def _close(s: socket.socket) -> None:
         s.close()
     except OSError:
         pass
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line (wired in as `dynslam lidar-emulator` by dynslam.cli)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``dynslam lidar-emulator``."""
-    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=49152, help="TCP port (default 49152; 0: any)")
-    parser.add_argument("--scenario", default="busy-hall", help="simulator scenario or world file")
-    parser.add_argument("--seed", type=int, default=0, help="simulator seed")
-    parser.add_argument("--motor-hz", type=int, default=10, help="motor speed in flash, 5..20 Hz")
-    parser.add_argument("--step", type=float, default=0.5, help="angle step in flash, degrees (x 0.125)")
-    parser.add_argument(
-        "--duration", type=float, default=None, help="stop after this many seconds (default: run until Ctrl-C)"
-    )
-
-
-def run(args: argparse.Namespace) -> int:
-    """Runs the emulator until Ctrl-C (or ``--duration``); returns the exit status."""
-    emu = LdOemEmulator(
-        scenario=args.scenario,
-        seed=args.seed,
-        host=args.host,
-        port=args.port,
-        motor_hz=args.motor_hz,
-        step_deg=args.step,
-    )
-    emu.start()
-    print(f"LD-OEM emulator listening on {args.host}:{emu.port} (scenario {args.scenario})", flush=True)
-    try:
-        if args.duration is None:
-            while True:
-                time.sleep(1.0)
-        else:
-            time.sleep(args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
-    print(f"sent {len(emu.sent_counts)} profiles over {emu.connections} connections", flush=True)
-    return 0

@@ -1,7 +1,7 @@
 """The SICK LD-OEM binary ("USP") telegram protocol: frames, requests, scan profiles.
 
-This module is pure: bytes in, values out, no sockets (see :mod:`dynslam.lidar.client` for the
-TCP client and :mod:`dynslam.lidar.emulator` for a device emulator).
+This module is pure: bytes in, values out, no sockets (see :mod:`dynslam.devices.lidar.client` for the
+TCP client and :mod:`dynslam.devices.lidar.emulator` for a device emulator).
 
 Frame (all multi-byte fields big-endian)::
 
@@ -94,7 +94,7 @@ __all__ = [
     "words",
 ]
 
-log = logging.getLogger("dynslam.lidar")
+log = logging.getLogger("dynslam.devices.lidar")
 
 #: STX "USP": the start of every frame.
 HEADER = b"\x02USP"
@@ -621,14 +621,14 @@ class Profile:
         origin: str = "",
         stamp: float | None = None,
     ):
-        """The profile as a :class:`dynslam.datasets.Scan` (no pose; the laser frame is the
+        """The profile as a :class:`dynslam.io.datasets.Scan` (no pose; the laser frame is the
         device's, turned by ``angle_offset`` radians).
 
         ``range_min``/``range_max`` default to the reference ROS node's 0.5 m and 250 m;
         no-return beams get ``no_return`` (NaN: invalid; ``math.inf``: free up to range_max).
         The stamp is :attr:`stamp` (or ``stamp``, or the raw TSTART in seconds).
         """
-        from dynslam.datasets.scan import Scan
+        from dynslam.io.datasets.scan import Scan
 
         ranges = self.ranges
         if not (isinstance(no_return, float) and math.isnan(no_return)):

@@ -1,21 +1,21 @@
 """The LoRa command link to the holonomic robot (commands and replies only; no lidar data).
 
-- :mod:`dynslam.robot.frames`: frame layout (COBS, CRC-16, truncated HMAC-SHA256, counter),
+- :mod:`dynslam.devices.radio.frames`: frame layout (COBS, CRC-16, truncated HMAC-SHA256, counter),
   message types;
-- :mod:`dynslam.robot.session`: the session handshake's key schedule (HKDF-SHA256 of the
+- :mod:`dynslam.devices.radio.session`: the session handshake's key schedule (HKDF-SHA256 of the
   long-term key and both ends' nonces; ``docs/command-link-session.md``);
-- :mod:`dynslam.robot.airtime`: LoRa airtime and the duty-cycle budget;
-- :mod:`dynslam.robot.keys`: the shared key from a file or ``$DYNSLAM_LORA_KEY``;
-- :mod:`dynslam.robot.link`: :class:`CommandLink`, the host's end;
-- :mod:`dynslam.robot.robot_side`: :class:`RobotEndpoint`, the robot's end (reference, simulator);
-- :mod:`dynslam.robot.lorasim`: a simulated modem pair as the pyserial URL ``lorasim://name``
+- :mod:`dynslam.devices.radio.airtime`: LoRa airtime and the duty-cycle budget;
+- :mod:`dynslam.devices.radio.keys`: the shared key from a file or ``$DYNSLAM_LORA_KEY``;
+- :mod:`dynslam.devices.radio.link`: :class:`CommandLink`, the host's end;
+- :mod:`dynslam.devices.radio.robot_side`: :class:`RobotEndpoint`, the robot's end (reference, simulator);
+- :mod:`dynslam.devices.radio.lorasim`: a simulated modem pair as the pyserial URL ``lorasim://name``
   (registered on import of this package).
 """
 
 from __future__ import annotations
 
-from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
-from dynslam.robot.frames import (
+from dynslam.devices.radio.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
+from dynslam.devices.radio.frames import (
     Ack,
     AckResult,
     Counter,
@@ -35,10 +35,10 @@ from dynslam.robot.frames import (
     decode_frame,
     encode_frame,
 )
-from dynslam.robot.keys import KeyFileError, generate_key, load_key, write_key_file
-from dynslam.robot.link import CommandLink, LinkError, LinkStats, Pending
-from dynslam.robot.lorasim import register
-from dynslam.robot.robot_side import RobotEndpoint, RobotStats, Twist
+from dynslam.devices.radio.keys import KeyFileError, generate_key, load_key, write_key_file
+from dynslam.devices.radio.link import CommandLink, LinkError, LinkStats, Pending
+from dynslam.devices.radio.lorasim import register
+from dynslam.devices.radio.robot_side import RobotEndpoint, RobotStats, Twist
 
 register()
 

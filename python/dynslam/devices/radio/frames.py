@@ -17,7 +17,7 @@ counter (:class:`ReplayGuard`). Everything a decoder raises is a :class:`FrameEr
 
 Which ``key`` tags a frame depends on its type: the session handshake (:class:`JoinRequest`,
 :class:`JoinAccept`, :class:`SessionReset`; types 0x10, 0x90, 0x91) is tagged with the long-term
-key, every other frame with the session key the handshake derived (:mod:`dynslam.robot.session`;
+key, every other frame with the session key the handshake derived (:mod:`dynslam.devices.radio.session`;
 the handshake is described in ``docs/command-link-session.md``). :func:`decode_frame` takes the
 candidate keys per type.
 
@@ -741,7 +741,7 @@ class ReplayGuard:
 class Counter:
     """A sender's frame counter, in memory: 1, 2, 3, ... (``start`` is the last value used).
 
-    The link keeps one per session and direction (:mod:`dynslam.robot.session`): a new session
+    The link keeps one per session and direction (:mod:`dynslam.devices.radio.session`): a new session
     has a new key, so counting from 0 again cannot be mistaken for a replay. A sender that must
     keep one counter across restarts under one key uses :class:`FileCounter`."""
 

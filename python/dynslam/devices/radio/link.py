@@ -9,26 +9,26 @@ twice.
 
 Setpoints are sent when they change, not streamed: :meth:`send_velocity` with the values the
 robot already has (or is being sent) sends nothing and returns ``None``. While the robot is
-believed to be moving the link sends a :class:`~dynslam.robot.frames.Heartbeat` whenever it has
+believed to be moving the link sends a :class:`~dynslam.devices.radio.frames.Heartbeat` whenever it has
 sent nothing for ``heartbeat_s`` (keep it at most a third of the robot's watchdog time); it
 sends none while the robot is stopped, idle, or in an unknown state (a command that failed): the
 robot's watchdog then stops it, which is the safe outcome.
 
-Every transmission is charged to a :class:`~dynslam.robot.airtime.DutyCycleBudget` (10 % of a
+Every transmission is charged to a :class:`~dynslam.devices.radio.airtime.DutyCycleBudget` (10 % of a
 sliding hour by default). A command that does not fit raises
-:class:`~dynslam.robot.airtime.DutyCycleExceeded` when it is handed over, or fails (its
+:class:`~dynslam.devices.radio.airtime.DutyCycleExceeded` when it is handed over, or fails (its
 :class:`Pending` says ``"duty cycle"``) if a retry does not fit; ``budget_exhausted`` is then
 set. When a :meth:`stop` does not fit, the link also stops its heartbeats, so the robot stops by
 its watchdog.
 
-Sessions (:mod:`dynslam.robot.session`, ``docs/command-link-session.md``): commands go out only
+Sessions (:mod:`dynslam.devices.radio.session`, ``docs/command-link-session.md``): commands go out only
 in a session opened with the robot by a handshake, which the link runs by itself as soon as it
 is polled, again whenever the robot says it lost the session (a
-:class:`~dynslam.robot.frames.SessionReset` naming a frame of the link's current session: the
+:class:`~dynslam.devices.radio.frames.SessionReset` naming a frame of the link's current session: the
 robot restarted), and after a failed attempt (after a back-off). Commands handed over meanwhile
 wait in the queue; a command in flight when the robot reports the reset is sent again in the
 new session (the robot did not execute it: it could not authenticate it). A handshake round is
-:class:`~dynslam.robot.frames.JoinRequest` (up to ``retries`` retries, same nonce) then a status
+:class:`~dynslam.devices.radio.frames.JoinRequest` (up to ``retries`` retries, same nonce) then a status
 request under the new key (up to ``retries`` retries) whose status reply confirms the key; when
 a round fails the queued commands fail with the reason, and the next round starts
 ``join_backoff_s`` later (doubling up to ``join_backoff_max_s``). Nothing is kept on disk: a
@@ -50,9 +50,8 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynslam.errors import DynslamError
-from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s, uart_time_s
-from dynslam.robot.frames import (
+from dynslam.devices.radio.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s, uart_time_s
+from dynslam.devices.radio.frames import (
     HANDSHAKE_TYPES,
     NONCE_BYTES,
     Ack,
@@ -76,8 +75,9 @@ from dynslam.robot.frames import (
     encode_frame,
     frame_ref,
 )
-from dynslam.robot.polling import Poller
-from dynslam.robot.session import Session, new_nonce
+from dynslam.devices.radio.polling import Poller
+from dynslam.devices.radio.session import Session, new_nonce
+from dynslam.errors import DynslamError
 
 __all__ = ["CommandLink", "LinkError", "LinkStats", "Pending", "LATENCY_SAMPLES"]
 
@@ -517,8 +517,8 @@ class CommandLink:
 
     @property
     def session_id(self) -> bytes | None:
-        """The public name of the open session (:func:`~dynslam.robot.session.session_id`;
-        the robot's :attr:`~dynslam.robot.RobotEndpoint.session_id` is the same), or None."""
+        """The public name of the open session (:func:`~dynslam.devices.radio.session.session_id`;
+        the robot's :attr:`~dynslam.devices.radio.RobotEndpoint.session_id` is the same), or None."""
         with self._lock:
             return self._session.id if self._established and self._session else None
 

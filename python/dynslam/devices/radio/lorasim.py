@@ -20,7 +20,7 @@ Time comes from the channel's clock (:meth:`Channel.set_clock`): by default real
 the clock's time, and the caller advances the clock.
 
 pyserial finds this module through ``serial.protocol_handler_packages`` (see :func:`register`,
-called on ``import dynslam.robot``) as ``dynslam.robot.protocol_lorasim``.
+called on ``import dynslam.devices.radio``) as ``dynslam.devices.radio.protocol_lorasim``.
 """
 
 from __future__ import annotations
@@ -36,12 +36,12 @@ from dataclasses import dataclass, field
 import serial
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
-from dynslam.robot.airtime import lora_airtime_s, uart_time_s
+from dynslam.devices.radio.airtime import lora_airtime_s, uart_time_s
 
 __all__ = ["Channel", "ChannelStats", "LoraSimSerial", "channel", "register", "reset"]
 
 SIDES = ("host", "robot")
-HANDLER_PACKAGE = "dynslam.robot"
+HANDLER_PACKAGE = "dynslam.devices.radio"
 
 
 def register() -> None:

@@ -18,14 +18,14 @@ What feeds the watchdog: an authentic frame with a *fresh* counter. A retry (sam
 acknowledged again but neither executed nor counted as "heard" (else an eavesdropper replaying
 the last heartbeat could keep a robot going whose host is gone).
 
-Sessions (:mod:`dynslam.robot.session`, ``docs/command-link-session.md``): the endpoint starts
+Sessions (:mod:`dynslam.devices.radio.session`, ``docs/command-link-session.md``): the endpoint starts
 without one and executes nothing until the host has opened one. It answers each
-:class:`~dynslam.robot.frames.JoinRequest` with a :class:`~dynslam.robot.frames.JoinAccept`
+:class:`~dynslam.devices.radio.frames.JoinRequest` with a :class:`~dynslam.devices.radio.frames.JoinAccept`
 carrying a fresh nonce of its own (an *offer*: the old session, if any, stays in force), and
 switches to an offered session when the first frame tagged with its key arrives; switching drops
 every setpoint and path of the old session (the robot stands until the new host commands it).
 A frame it cannot authenticate under its session or an offer is answered with a
-:class:`~dynslam.robot.frames.SessionReset` naming it (at most one each
+:class:`~dynslam.devices.radio.frames.SessionReset` naming it (at most one each
 ``handshake_reply_interval_s``), which tells a host whose session the robot forgot (it
 restarted) to join again. Nothing is kept on disk: after a restart every frame recorded before
 it fails its tag.
@@ -41,9 +41,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
-from dynslam.geometry import rotate, wrap
-from dynslam.robot.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
-from dynslam.robot.frames import (
+from dynslam.devices.radio.airtime import DutyCycleBudget, DutyCycleExceeded, lora_airtime_s
+from dynslam.devices.radio.frames import (
     HANDSHAKE_TYPES,
     Ack,
     AckResult,
@@ -65,8 +64,9 @@ from dynslam.robot.frames import (
     decode_frame,
     encode_frame,
 )
-from dynslam.robot.polling import Poller
-from dynslam.robot.session import Session, new_nonce
+from dynslam.devices.radio.polling import Poller
+from dynslam.devices.radio.session import Session, new_nonce
+from dynslam.geometry import rotate, wrap
 
 __all__ = ["RobotEndpoint", "RobotStats", "Twist"]
 
@@ -162,7 +162,7 @@ class RobotEndpoint:
         self._deframer = Deframer()
         self._lock = threading.RLock()
         self.stats = RobotStats()
-        #: What the robot does (see :class:`~dynslam.robot.frames.Mode`).
+        #: What the robot does (see :class:`~dynslam.devices.radio.frames.Mode`).
         self.mode = Mode.IDLE
         #: The commanded velocity in the body frame (zero unless in velocity mode).
         self.setpoint = ZERO
@@ -198,7 +198,7 @@ class RobotEndpoint:
 
     @property
     def session_id(self) -> bytes | None:
-        """The public name of the session in force (:func:`~dynslam.robot.session.session_id`),
+        """The public name of the session in force (:func:`~dynslam.devices.radio.session.session_id`),
         ``None`` before the first one."""
         with self._lock:
             return None if self._session is None else self._session.id

@@ -4,8 +4,8 @@ Replay protection must not depend on either side's disk (a robot or a host that 
 forgotten its counters). So, as in LoRaWAN 1.1's join procedure, the two ends open a *session*
 first (the whole exchange is described in ``docs/command-link-session.md``):
 
-1. host -> robot :class:`~dynslam.robot.frames.JoinRequest` (the host's fresh 16-byte nonce);
-2. robot -> host :class:`~dynslam.robot.frames.JoinAccept` (that nonce echoed, the robot's
+1. host -> robot :class:`~dynslam.devices.radio.frames.JoinRequest` (the host's fresh 16-byte nonce);
+2. robot -> host :class:`~dynslam.devices.radio.frames.JoinAccept` (that nonce echoed, the robot's
    fresh 16-byte nonce); both tagged with the long-term key;
 3. both derive the session key :func:`session_key` (HKDF-SHA256 of the long-term key, salted
    with both nonces) and count their frames from 0 again;
@@ -24,7 +24,7 @@ import hmac
 import secrets
 from dataclasses import dataclass, field
 
-from dynslam.robot.frames import NONCE_BYTES, Counter, ReplayGuard
+from dynslam.devices.radio.frames import NONCE_BYTES, Counter, ReplayGuard
 
 __all__ = ["SESSION_ID_BYTES", "SESSION_KEY_BYTES", "Session", "hkdf_sha256", "new_nonce",
            "session_id", "session_key"]

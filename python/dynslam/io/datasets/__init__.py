@@ -8,7 +8,8 @@ from __future__ import annotations
 from os import PathLike
 from pathlib import Path
 
-from dynslam.datasets.base import (
+from dynslam.errors import DynslamError
+from dynslam.io.datasets.base import (
     DEFAULT_MAX_BEAMS,
     DEFAULT_MAX_LINE_BYTES,
     MAX_STAMP,
@@ -17,12 +18,11 @@ from dynslam.datasets.base import (
     ReadStats,
     log_name,
 )
-from dynslam.datasets.carmen import CarmenDataset, RobotLaser1Writer, flaser_angle_step, write_robotlaser1
-from dynslam.datasets.footprint import Footprint
-from dynslam.datasets.npz import FORMAT_TAG, RecordingDataset, write_recording
-from dynslam.datasets.rosbag import PersonLabel, RosbagDataset, read_person_labels, unpacked_bag
-from dynslam.datasets.scan import Scan
-from dynslam.errors import DynslamError
+from dynslam.io.datasets.carmen import CarmenDataset, RobotLaser1Writer, flaser_angle_step, write_robotlaser1
+from dynslam.io.datasets.footprint import Footprint
+from dynslam.io.datasets.npz import FORMAT_TAG, RecordingDataset, write_recording
+from dynslam.io.datasets.rosbag import PersonLabel, RosbagDataset, read_person_labels, unpacked_bag
+from dynslam.io.datasets.scan import Scan
 
 __all__ = [
     "DEFAULT_MAX_BEAMS",

@@ -9,9 +9,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from dynslam.datasets.footprint import Footprint
-from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError
+from dynslam.io.datasets.footprint import Footprint
+from dynslam.io.datasets.scan import Scan
 
 __all__ = [
     "DEFAULT_MAX_BEAMS",
@@ -138,7 +138,7 @@ class Dataset(ABC):
         #: The bounds on one scan (:class:`ReadLimits`).
         self.limits = limits if limits is not None else ReadLimits()
         self.stats = ReadStats()
-        #: The robot's footprint (:class:`~dynslam.datasets.footprint.Footprint`), or None: its
+        #: The robot's footprint (:class:`~dynslam.io.datasets.footprint.Footprint`), or None: its
         #: returns are masked in every scan before anything else sees it.
         self.footprint: Footprint | None = None
 

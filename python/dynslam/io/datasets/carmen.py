@@ -23,8 +23,8 @@ and laser messages not selected through ``messages`` are skipped and counted in
 :attr:`ReadStats.skipped_lines`. A malformed laser or ODOM line raises
 :class:`~dynslam.errors.LogFormatError` with the file, the 1-based line number and the field at
 fault; so do a line longer than ``max_line_bytes``, a scan of more than ``max_beams`` beams
-(:class:`~dynslam.datasets.ReadLimits`), an ``angular_resolution`` that is not positive (for
-more than one beam) and a stamp that :func:`~dynslam.datasets.base.stamp_problem` refuses.
+(:class:`~dynslam.io.datasets.ReadLimits`), an ``angular_resolution`` that is not positive (for
+more than one beam) and a stamp that :func:`~dynslam.io.datasets.base.stamp_problem` refuses.
 A NaN or infinite *range* is not an error: it is an invalid return.
 
 Lines are read as bytes and the numbers of a scan are parsed by numpy straight from the line,
@@ -45,10 +45,10 @@ from typing import IO
 
 import numpy as np
 
-from dynslam.datasets.base import Dataset, ReadLimits, stamp_problem
-from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
-from dynslam.outputs import commit, partial_path
+from dynslam.io.datasets.base import Dataset, ReadLimits, stamp_problem
+from dynslam.io.datasets.scan import Scan
+from dynslam.io.outputs import commit, partial_path
 
 __all__ = ["CarmenDataset", "RobotLaser1Writer", "flaser_angle_step", "write_robotlaser1"]
 
@@ -518,8 +518,8 @@ class RobotLaser1Writer:
     """A CARMEN log of ``ROBOTLASER1`` lines written one scan at a time (see
     :func:`write_robotlaser1` for the fields); gzip if ``path`` ends in ``.gz``.
 
-    The lines go to ``path`` + ``.partial`` (:func:`dynslam.outputs.partial_path`), synced and
-    renamed to ``path`` by :meth:`close` (:func:`dynslam.outputs.commit`), so that the previous
+    The lines go to ``path`` + ``.partial`` (:func:`dynslam.io.outputs.partial_path`), synced and
+    renamed to ``path`` by :meth:`close` (:func:`dynslam.io.outputs.commit`), so that the previous
     file stays until the new one is complete; a failed :meth:`close` leaves the partial file
     for the caller to keep or :meth:`abort`. Used as a context manager, an exception inside the
     block or from the closing removes the partial file instead. A scan :meth:`write` refuses

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dynslam.config_io import read_text
-from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError
+from dynslam.io.config import read_text
+from dynslam.io.datasets.scan import Scan
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from dynslam.datasets.base import MAX_STAMP, Dataset, stamp_problem
-from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
+from dynslam.io.datasets.base import MAX_STAMP, Dataset, stamp_problem
+from dynslam.io.datasets.scan import Scan
 
 __all__ = ["FORMAT_TAG", "RecordingDataset", "write_recording"]
 
@@ -65,7 +65,7 @@ def write_recording(path: str | Path, scans: Iterable[Scan]) -> int:
     ``path`` should end in ``.npz`` (numpy appends it otherwise). The scans are gathered in
     memory, since an ``.npz`` is written in one go; the file appears only once complete.
     Origins are stored when any scan has one (they must not contain NUL characters). A stamp
-    the reader would refuse (:func:`~dynslam.datasets.base.stamp_problem`) raises
+    the reader would refuse (:func:`~dynslam.io.datasets.base.stamp_problem`) raises
     :class:`DynslamError` naming the scan, and nothing is written. Returns the number of scans
     written.
     """
@@ -131,7 +131,7 @@ class RecordingDataset(Dataset):
 
     The whole file is loaded and checked when iteration starts; a missing key, a wrong format
     tag, inconsistent shapes, a scan of more than ``limits.max_beams`` beams or a stamp that
-    :func:`~dynslam.datasets.base.stamp_problem` refuses raise
+    :func:`~dynslam.io.datasets.base.stamp_problem` refuses raise
     :class:`~dynslam.errors.LogFormatError` naming the file and the key. Every array's size is
     checked from its header before it is read, so a damaged header cannot make the reader take
     more memory than the archive's data. Keys beyond the layout are not read. Each scan's

@@ -23,10 +23,10 @@ from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, get_typestore
 
-from dynslam.datasets.base import Dataset, ReadLimits
-from dynslam.datasets.scan import Scan
 from dynslam.errors import DynslamError, LogFormatError
 from dynslam.geometry import compose, wrap
+from dynslam.io.datasets.base import Dataset, ReadLimits
+from dynslam.io.datasets.scan import Scan
 
 __all__ = ["PersonLabel", "RosbagDataset", "read_person_labels", "unpacked_bag"]
 
@@ -167,7 +167,7 @@ class RosbagDataset(Dataset):
         there are several). ``odom_topic`` is where odometry is looked for; a bag without it
         gives scans without poses. ``base_to_laser`` ([x, y, yaw] of the laser in the
         odometry's child frame) replaces the lookup in TF. ``limits`` bounds the beams of a
-        scan (:class:`~dynslam.datasets.ReadLimits`).
+        scan (:class:`~dynslam.io.datasets.ReadLimits`).
         """
         super().__init__(path, use_poses=use_poses, limits=limits)
         self.topic = topic

@@ -79,7 +79,7 @@ class Scan:
         and ``header.stamp`` (``sec`` + ``nanosec`` as in ROS 2, ``secs`` + ``nsecs`` as in
         ROS 1, or a number of seconds); ``stamp`` (seconds) replaces the header's. Beam i
         points at ``angle_min + i * angle_increment``. ``pose`` is the laser's pose
-        ``[x, y, theta]`` (None: unknown, as :class:`~dynslam.slam.Slam` takes it), and
+        ``[x, y, theta]`` (None: unknown, as :class:`~dynslam.perception.slam.Slam` takes it), and
         ``odometry`` the robot's. A missing field raises :class:`DynslamError` naming it.
         """
         what = type(msg).__name__

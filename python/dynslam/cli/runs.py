@@ -1,0 +1,145 @@
+"""The commands that run the autonomy in the simulator or over many inputs: ``batch``, ``demo``
+and ``navigate``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from dynslam.cli.common import Commands, UsageError
+
+__all__ = ["add_commands"]
+
+
+def add_commands(sub: Commands) -> None:
+    """``batch``, ``demo`` and ``navigate``."""
+    p = sub.add_parser("batch", help="run many logs, scenarios and parameter settings as Ray tasks, into one table")
+    p.add_argument("spec", type=Path, help="batch spec (TOML): [[logs]], [[scenarios]], [grid]; see examples/batch.toml")
+    p.add_argument("--out", type=Path, default=Path("batch"), help="table path; .csv and .parquet are written")
+    p.add_argument("--serial", action="store_true", help="run the tasks one by one in this process (no Ray)")
+    p.add_argument("--address", default=None, help="a Ray cluster's address (default: $RAY_ADDRESS, else a local Ray)")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_batch)
+
+    p = sub.add_parser(
+        "demo",
+        help="explore a simulated hall while people walk through it: demo.rrd, summary.png, a table",
+    )
+    _closed_loop_arguments(p, 240.0)
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("navigate", help="drive to a goal in a simulated scenario among walking people")
+    p.add_argument("--goal", default="8,-6", help="goal X,Y in metres, world frame; exit status 1 if not reached")
+    _closed_loop_arguments(p, 150.0)
+    p.set_defaults(func=_cmd_navigate)
+
+
+def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] | None) -> int:
+    """One closed-loop run with the rerun recording, the summary picture and the table."""
+    import time
+
+    from tqdm import tqdm
+
+    from dynslam.sim.closed_loop import ClosedLoopConfig, run
+    from dynslam.viz.rerun import NullVisualizer, RerunVisualizer
+    from dynslam.viz.summary import format_summary_table, write_summary_png
+
+    config = ClosedLoopConfig(
+        scenario=args.scenario,
+        seed=args.seed,
+        mode=mode,  # type: ignore[arg-type]
+        goal=goal,
+        max_time=args.max_time,
+        use_slam=not args.true_poses,
+        people=args.people,
+    )
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    rrd = None if args.no_rerun else out / f"{args.name}.rrd"
+    viz = NullVisualizer() if args.no_rerun and not args.spawn else RerunVisualizer(path=rrd, spawn=args.spawn)
+    viz.begin(f"dynslam {args.name}: {args.scenario} seed {args.seed}", None)
+    bar = tqdm(total=round(args.max_time), desc=f"{args.name} {args.scenario}", unit="sim s", disable=args.quiet or None)
+    done = [0]
+
+    def progress(stamp: float) -> None:
+        if int(stamp) > done[0]:
+            bar.update(int(stamp) - done[0])
+            done[0] = int(stamp)
+
+    t0 = time.perf_counter()
+    try:
+        result = run(config, on_cycle=viz.log_cycle, progress=progress)
+        viz.finish(result.record)
+    finally:
+        bar.close()
+        viz.close()
+    wall = time.perf_counter() - t0
+    png = write_summary_png(result.record, out / "summary.png")
+    metrics = result.metrics.to_dict()
+    metrics["wall_s"] = wall
+    print(format_summary_table(metrics))
+    if rrd is not None:
+        print(f"recording: {rrd}")
+    print(f"picture:   {png}")
+    # navigate: a goal not reached is a result below its bar.
+    return 1 if mode == "goal" and not result.metrics.goal_reached else 0
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from dynslam.cli.batch import load_spec, run_batch, write_table
+    from dynslam.io.outputs import check_outputs
+
+    tasks = load_spec(args.spec)
+    base = args.out.with_suffix("") if args.out.suffix in (".csv", ".parquet") else args.out
+    check_outputs([base.with_suffix(".csv"), base.with_suffix(".parquet")], [args.spec])
+    bar = tqdm(total=len(tasks), desc=f"batch {args.spec.name}", unit="task", disable=args.quiet or None)
+
+    def done(row: dict) -> None:
+        bar.update(1)
+        if row["error"] is not None:
+            bar.write(f"dynslam: warning: {row['command']} {row['input']}: {row['error']}")
+
+    try:
+        rows = run_batch(tasks, serial=args.serial, address=args.address, num_cpus=args.num_cpus, on_row=done)
+    finally:
+        bar.close()
+    files = write_table(rows, base)
+    failed = sum(row["error"] is not None for row in rows)
+    print(json.dumps({"tasks": len(rows), "failed": failed, "files": [str(f) for f in files]}))
+    # Every row is in the table either way; a failed task is a result below the batch's bar.
+    return 1 if failed else 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    args.name = "demo"
+    return _closed_loop(args, "explore", None)
+
+
+def _cmd_navigate(args: argparse.Namespace) -> int:
+    args.name = "navigate"
+    try:
+        x, y = (float(v) for v in args.goal.split(","))
+    except ValueError:
+        raise UsageError(f"--goal: expected X,Y in metres, got {args.goal!r}") from None
+    return _closed_loop(args, "goal", (x, y))
+
+
+def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
+    p.add_argument("--scenario", default="demo-hall", help="built-in scenario or world file")
+    p.add_argument("--seed", type=int, default=0, help="seed of the people's paths and the noise")
+    p.add_argument("--out", type=Path, default=Path("."), help="folder for the .rrd and summary.png")
+    p.add_argument("--max-time", type=float, default=max_time, help="simulated seconds at most")
+    p.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
+    p.add_argument("--no-rerun", action="store_true", help="no .rrd recording")
+    p.add_argument("--true-poses", action="store_true", help="the simulator's poses instead of SLAM")
+    p.add_argument(
+        "--people",
+        choices=("yielding", "oblivious"),
+        default="yielding",
+        help="people and carts give way to the robot as in a working hall (default), or walk through it (worst case)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
