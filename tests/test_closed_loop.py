@@ -1,4 +1,5 @@
-"""Tests of navigation's rules (dynslam.navigation) and the closed loop (dynslam.sim.closed_loop)."""
+"""Tests of navigation's rules (dynslam.navigation), the autonomy cycle (dynslam.autonomy) and the
+closed loop (dynslam.sim.closed_loop)."""
 
 from __future__ import annotations
 
@@ -227,3 +228,60 @@ def test_perception_acts_on_the_scan_it_sees_even_with_a_lagged_detector_config(
         if perceived.objects:
             assert perceived.dynamic.any()
     assert seen >= 10
+
+
+def test_the_step_aside_the_robot_executes_is_an_argument_the_navigator_keeps_no_memory_of() -> None:
+    """A walker head-on, dead ahead: either side will do. With the commit weight the velocity
+    check keeps to the side the robot executes, as its driver says; without it, it does not."""
+    pose = np.array([-4.0, 0.0, 0.0])
+    walker = (-2.5, 0.0)
+    tracks = {7: {"id": 7, "confirmed": True, "velocity_known": True, "position": walker, "velocity": (-1.2, 0.0)}}
+
+    def step_aside(commit_weight: float, executing: tuple[float, float] | None) -> tuple[float, float]:
+        nav = Navigator(NavigationConfig(avoid_commit_weight=commit_weight), mode="goal", goal=(4.0, 0.0))
+        nav.set_map(_Grid())
+        nav.step(pose, (0.0, 0.0), [], {}, 0.0)
+        step = nav.step(pose, (0.3, 0.0), [_object(*walker, track=7)], tracks, 0.1, executing=executing)
+        assert step.evasive
+        return step.velocity
+
+    left = step_aside(1.0, None)
+    assert left[1] > 0.5  # nothing executed: the check's own choice
+    assert step_aside(1.0, (0.0, 0.8))[1] > 0.5
+    assert step_aside(1.0, (0.0, -0.8))[1] < -0.5  # committed to the right the robot is taking
+    assert step_aside(0.0, (0.0, -0.8)) == left  # no commitment asked for
+
+
+def test_the_cycle_records_each_step_and_estimates_the_velocity_from_its_poses() -> None:
+    from dynslam.autonomy import Cycle
+    from dynslam.perception.detection import DetectorConfig
+    from dynslam.sim import iter_scans
+
+    cfg = NavigationConfig()
+    cycle = Cycle(cfg, np.zeros(3), mode="explore", goal=None, slam=None, detector=DetectorConfig(), resolution=0.05)
+    measured = Cycle(cfg, np.zeros(3), mode="explore", goal=None, slam=None, detector=DetectorConfig(), resolution=0.05)
+    history: list[tuple[float, np.ndarray]] = []
+    last_map = -math.inf
+    for k, (scan, _truth) in enumerate(iter_scans(load_simulator("static-scene", 0))):
+        if k == 40:
+            break
+        record = cycle.step(scan, scan.stamp, None, None, pose=scan.pose)
+        assert record.index == k and record.stamp == scan.stamp
+        assert record.pose == tuple(float(v) for v in scan.pose)
+        assert record.true_pose is None and record.movers == []
+        assert len(record.dynamic) == len(record.points) == int(scan.valid.sum())
+        # Without a measured velocity: from the poses of the last 8 scans.
+        history = (history + [(scan.stamp, np.asarray(scan.pose))])[-8:]
+        (t0, p0), (t1, p1) = history[0], history[-1]
+        expected = (p1[:2] - p0[:2]) / (t1 - t0) if t1 - t0 > 1e-3 else np.zeros(2)
+        assert record.velocity == pytest.approx(tuple(expected))
+        # The navigation map (and with it the grid's snapshot) every map_period.
+        rebuilt = scan.stamp - last_map >= cfg.map_period
+        assert (record.grid is not None) == rebuilt
+        last_map = scan.stamp if rebuilt else last_map
+        decision = cycle.decision
+        assert decision is not None and record.command == (*decision.velocity, 0.0)
+        assert record.path is decision.path and record.evasive == decision.evasive
+        # A velocity the driver measured is the one planned from.
+        assert measured.step(scan, scan.stamp, (0.25, -0.5), None, pose=scan.pose).velocity == (0.25, -0.5)
+    assert k == 40 and np.hypot(*record.velocity) > 0.1  # the sensor drives through the hall

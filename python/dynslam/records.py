@@ -81,6 +81,9 @@ class CycleRecord:
     movers: list[tuple[int, float, float, float]] = field(default_factory=list)
     #: Robot footprint radius in metres.
     robot_radius: float = 0.3
+    #: The robot's world-frame velocity (vx, vy) the cycle planned from: measured by the driver
+    #: (the simulator), or estimated from the last poses (the live robot).
+    velocity: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass

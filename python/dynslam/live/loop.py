@@ -2,11 +2,12 @@
 tracking -> navigation -> commands over the LoRa link, with rerun, a status line and a clean
 shutdown.
 
-:func:`run_live` runs each scan through the same :class:`~dynslam.autonomy.perception.Perception` as the
+:func:`run_live` runs each scan through the same :class:`~dynslam.autonomy.Cycle` as the
 simulator's loop (:func:`dynslam.sim.closed_loop.run`): SLAM (the world pose is
-``compose(start, slam_pose)``), the detector, the occupancy grid (dynamic returns left out) and
-the navigator's map (rebuilt every ``map_period``), then the
-:class:`~dynslam.navigation.Navigator`. Scans come from :class:`~dynslam.devices.lidar.LdOemClient`, which reconnects by
+``compose(start, slam_pose)``), the detector, the occupancy grid (dynamic returns left out),
+the navigator's map (rebuilt every ``map_period``) and the
+:class:`~dynslam.navigation.Navigator`, with the velocity estimated from the last poses and the
+step aside the commander got through as what the robot executes. Scans come from :class:`~dynslam.devices.lidar.LdOemClient`, which reconnects by
 itself; commands go through :class:`~dynslam.devices.radio.CommandLink` polled in a background thread.
 
 What is sent over LoRa, and when, is :mod:`dynslam.live.commander`'s.
@@ -71,14 +72,13 @@ def run_live(
     ``status_stream`` is where the status line goes (default stderr)."""
     import serial
 
-    from dynslam.autonomy.perception import Perception
+    from dynslam.autonomy.cycle import Cycle
     from dynslam.devices.lidar import LdOemClient
     from dynslam.devices.lidar.protocol import LidarConnectionError, LidarError
     from dynslam.devices.radio import CommandLink, DutyCycleBudget, DutyCycleExceeded, LinkError, load_key
     import dynslam.devices.radio  # noqa: F401 - registers lorasim://
-    from dynslam.navigation import Navigator
     from dynslam.perception.slam import Slam
-    from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord, RunRecord
+    from dynslam.records import GridSnapshot, RunRecord
 
     cfg = config
     nav_cfg = cfg.navigation
@@ -124,11 +124,11 @@ def run_live(
         range_min=cfg.range_min, range_max=cfg.range_max,
     )
 
-    navigator = Navigator(nav_cfg, mode=cfg.mode, goal=goal)
-    perception = Perception(
-        navigator, start, slam=Slam(keep_scans=False), detector=cfg.detector, resolution=cfg.resolution
+    cycle = Cycle(
+        nav_cfg, start, mode=cfg.mode, goal=goal, slam=Slam(keep_scans=False), detector=cfg.detector,
+        resolution=cfg.resolution,
     )
-    detector, grid = perception.detector, perception.grid
+    navigator, grid = cycle.navigator, cycle.grid
 
     t_start = time.monotonic()
     last_scan = [t_start]
@@ -169,11 +169,12 @@ def run_live(
     last_stamp = -math.inf
     last_mono = 0.0
     delay_min = math.inf
-    poses_t: deque[tuple[float, np.ndarray]] = deque(maxlen=8)
     goal_time: float | None = None
     settle_since: float | None = None
-    index = 0
-    snapshot = None
+    # The step aside the robot executes, which the velocity check commits to: while the loop
+    # commands the robot, the last one the commander got through the radio (about one velocity
+    # every half second passes), else the last one chosen.
+    executing: tuple[float, float] | None = None
     stamp = 0.0
     try:
         try:
@@ -215,65 +216,36 @@ def run_live(
             stamp = s_t
 
             t0 = time.perf_counter()
-            seen = perception.step(scan)
-            pose, objects, mask, tracks = seen.pose, seen.objects, seen.dynamic, seen.tracks
-            map_rebuilt = seen.map_rebuilt
+            record = cycle.step(scan, stamp, None, executing)
+            step = cycle.decision
+            assert step is not None  # set by every step
+            pose = np.asarray(record.pose, dtype=np.float64)
+            measured = record.velocity
             if recorder is not None:
                 recorder.add(scan, pose)
-            poses_t.append((stamp, pose.copy()))
-            t_old, p_old = poses_t[0]
-            velocity = (pose[:2] - p_old[:2]) / (stamp - t_old) if stamp - t_old > 1e-3 else np.zeros(2)
-            measured = (float(velocity[0]), float(velocity[1]))
-            step = navigator.step(pose, velocity, objects, tracks, stamp)
             reached = goal is not None and math.dist(pose[:2], goal) <= nav_cfg.goal_tolerance
             if reached and goal_time is None:
                 goal_time = mono - t_start
                 log.info("goal reached at %.1f s", goal_time)
             if goal_time is None and not navigator.finished:
                 commander.update(step, pose, mono, measured)
-                # Commit to the step aside the robot was sent, not the one chosen this cycle:
-                # the radio passes about one velocity every half second.
-                navigator.executing_evasive = commander.executing_velocity()
+                executing = commander.executing_velocity()
+            else:
+                executing = step.velocity if step.evasive else None
             elapsed_ms = (time.perf_counter() - t0) * 1000.0
             cycle_ms.append(elapsed_ms)
 
             state["pose"] = pose
-            state["objects"] = len(objects)
-            state["speed"] = float(np.hypot(*velocity))
+            state["objects"] = len(record.objects)
+            state["speed"] = float(np.hypot(*measured))
             summary.evasive_cycles += bool(step.evasive)
-            if index % 10 == 0:
+            if record.index % 10 == 0:
                 trajectory.append(pose.copy())
-            if on_cycle is not None or viz is not None:
-                if map_rebuilt:
-                    snapshot = GridSnapshot(grid.classify(), grid.origin, grid.resolution)
-                valid = np.flatnonzero(scan.valid)
-                record = CycleRecord(
-                    index=index,
-                    stamp=stamp,
-                    pose=pose_tuple(pose),
-                    true_pose=None,
-                    points=scan.points_global(pose),
-                    dynamic=mask[valid],
-                    objects=[
-                        ObjectRecord(center=o.center, bbox=o.bbox, track=o.track, velocity=o.velocity) for o in objects
-                    ],
-                    predictions=detector.predictions(nav_cfg.prediction_horizon, nav_cfg.prediction_step),
-                    path=step.path,
-                    replan=step.replan,
-                    stopped=step.stopped,
-                    evasive=step.evasive,
-                    goal=navigator.goal,
-                    command=(float(step.velocity[0]), float(step.velocity[1]), 0.0),
-                    grid=snapshot if map_rebuilt else None,
-                    cycle_ms=elapsed_ms,
-                    robot_radius=nav_cfg.robot_radius,
-                )
-                if viz is not None:
-                    viz.log_cycle(record)
-                if on_cycle is not None:
-                    on_cycle(record)
-            index += 1
-            summary.cycles = index
+            if viz is not None:
+                viz.log_cycle(record)
+            if on_cycle is not None:
+                on_cycle(record)
+            summary.cycles = record.index + 1
             status.maybe(status_text)
 
             if cfg.finish_on_goal and (goal_time is not None or navigator.finished):

@@ -107,10 +107,6 @@ class Navigator:
         #: Where and which way tracked objects have been seen moving (see ``flow_resolution``).
         self.flow = _core.FlowMap(self.config.flow_resolution, self.config.flow_min_seconds)
         self._last_stamp: float | None = None
-        #: The step aside (world-frame velocity) the robot executes, which the velocity check
-        #: commits to: the last one chosen, unless the caller knows better (the live loop sets
-        #: the last one it got through the radio).
-        self.executing_evasive: tuple[float, float] | None = None
 
     # --- the map ---------------------------------------------------------------------------
 
@@ -168,9 +164,13 @@ class Navigator:
         objects: Sequence[DynamicObject],
         tracks: Mapping[int, Mapping[str, Any]],
         now: float,
+        executing: tuple[float, float] | None = None,
     ) -> NavStep:
         """One decision: ``pose`` (x, y, theta) and ``velocity`` (vx, vy) of the robot now, the
-        objects detected in this cycle and the tracker's live tracks (by id)."""
+        objects detected in this cycle and the tracker's live tracks (by id). ``executing`` is
+        the step aside (world-frame velocity) the robot is executing, which the velocity check
+        commits to (``avoid_commit_weight``), or None: only the driver knows what got through
+        to the robot."""
         cfg = self.config
         here = (float(pose[0]), float(pose[1]))
         current = (float(velocity[0]), float(velocity[1]))
@@ -189,7 +189,7 @@ class Navigator:
         )
         replan = self._choose_goal(here, now)
         if self.goal is None:
-            return self._finish_step(here, current, (0.0, 0.0), obstacles, replan, False)
+            return self._finish_step(here, current, (0.0, 0.0), obstacles, replan, False, executing)
 
         stopped = False
         centers = np.array([[o.x, o.y] for o in obstacles], dtype=np.float64).reshape(-1, 2)
@@ -223,7 +223,7 @@ class Navigator:
             wanted = (0.0, 0.0)
         else:
             wanted = self._follow(here)
-        return self._finish_step(here, current, wanted, obstacles, replan, stopped)
+        return self._finish_step(here, current, wanted, obstacles, replan, stopped, executing)
 
     # --- pieces ----------------------------------------------------------------------------
 
@@ -431,6 +431,7 @@ class Navigator:
         obstacles: list[_Obstacle],
         replan: str | None,
         stopped: bool,
+        executing: tuple[float, float] | None,
     ) -> NavStep:
         cfg = self.config
         # Faster movers get a wider berth: their predictions err by more, and a cart at 2 m/s
@@ -447,7 +448,7 @@ class Navigator:
             current,
             wanted,
             movers,
-            self.executing_evasive,
+            executing,
             self._static_lethal,
             self._map.origin,
             self._map.resolution,
@@ -463,5 +464,4 @@ class Navigator:
             commit_weight=cfg.avoid_commit_weight,
             stop_at_walls=cfg.avoid_stop_at_walls,
         )
-        self.executing_evasive = (vx, vy) if evasive else None
         return NavStep((vx, vy), self._path, replan, stopped, evasive)

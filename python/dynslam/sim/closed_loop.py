@@ -13,21 +13,20 @@ from __future__ import annotations
 
 import json
 import math
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 
 from dynslam import _core
-from dynslam.autonomy.perception import Perception
+from dynslam.autonomy.cycle import Cycle
 from dynslam.errors import DynslamError
 from dynslam.geometry import compose, pose_tuple, rotate, to_body
 from dynslam.io.worlds import load_simulator
-from dynslam.navigation import Navigator, NavigationConfig
+from dynslam.navigation import NavigationConfig
 from dynslam.perception.detection import DetectorConfig
 from dynslam.perception.slam import Slam
-from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord, RunRecord
+from dynslam.records import CycleRecord, GridSnapshot, RunRecord
 from dynslam.sim.world import to_scan
 
 __all__ = ["ClosedLoopConfig", "RunMetrics", "RunResult", "StaticTruth", "run"]
@@ -275,12 +274,11 @@ def run(
                 f"(x {x0:g}..{x1:g}, y {y0:g}..{y1:g})"
             )
 
-    navigator = Navigator(nav_cfg, mode=config.mode, goal=goal)
-    perception = Perception(
-        navigator, start, slam=Slam() if config.use_slam else None, detector=config.detector,
-        resolution=config.resolution,
+    cycle = Cycle(
+        nav_cfg, start, mode=config.mode, goal=goal, slam=Slam() if config.use_slam else None,
+        detector=config.detector, resolution=config.resolution,
     )
-    detector, grid = perception.detector, perception.grid
+    navigator, grid = cycle.navigator, cycle.grid
     odometry = _Odometry(config.odometry_noise, config.seed)
 
     velocity = np.zeros(2)  # commanded world-frame velocity after the acceleration limit
@@ -298,30 +296,30 @@ def run(
     goal_time: float | None = None
     evasive_cycles = 0
     path_length = 0.0
-    snapshot: GridSnapshot | None = None
     index = 0
     stamp = 0.0
+    executing: tuple[float, float] | None = None  # the step aside last commanded
 
     while True:
         executed = float(np.hypot(*velocity))  # the speed that brought the robot to this scan
         s = sim.step()
         stamp = s.stamp
-        t0 = time.perf_counter()
         scan = to_scan(sim, s, angles)
         true_pose = np.asarray(s.pose, dtype=np.float64)
-        seen = perception.step(scan, odometry=odometry.pose.copy(), pose=true_pose)
-        pose, objects, mask, map_rebuilt = seen.pose, seen.objects, seen.dynamic, seen.map_rebuilt
-        step = navigator.step(pose, velocity, objects, seen.tracks, stamp)
-        # The acceleration limit of the platform, then the body-frame twist the robot executes.
-        dv = np.asarray(step.velocity) - velocity
+        cycle_record = cycle.step(scan, stamp, velocity, executing, odometry=odometry.pose.copy(), pose=true_pose)
+        pose = np.asarray(cycle_record.pose, dtype=np.float64)
+        decided = np.asarray(cycle_record.command[:2])
+        # The simulator executes every command, through the acceleration limit of the platform;
+        # the velocity check commits to the step aside it chose.
+        executing = (float(decided[0]), float(decided[1])) if cycle_record.evasive else None
+        dv = decided - velocity
         limit = nav_cfg.max_accel * dt
         norm = float(np.hypot(*dv))
         if norm > limit:
             dv *= limit / norm
         velocity = velocity + dv
         body = rotate(-pose[2], velocity)
-        elapsed_ms = (time.perf_counter() - t0) * 1000.0
-        cycle_ms.append(elapsed_ms)
+        cycle_ms.append(cycle_record.cycle_ms)
 
         # Ground-truth bookkeeping (not part of the cycle time).
         trajectory.append(pose.copy())
@@ -347,40 +345,20 @@ def run(
             collisions_at_rest += began
         in_contact = touching
         min_static_gap = min(min_static_gap, truth.clearance_at(true_pose[0], true_pose[1]) - nav_cfg.robot_radius)
-        for o in objects:
+        for o in cycle_record.objects:
             object_centers.append(o.center)
             object_tracks.append(-1 if o.track is None else o.track)
-        evasive_cycles += step.evasive
+        evasive_cycles += cycle_record.evasive
         if goal is not None and goal_time is None and math.hypot(true_pose[0] - goal[0], true_pose[1] - goal[1]) <= nav_cfg.goal_tolerance:
             goal_time = stamp
 
         if on_cycle is not None:
-            if map_rebuilt:
-                snapshot = GridSnapshot(grid.classify(), grid.origin, grid.resolution)
-            points = scan.points_global(pose)
-            valid = np.flatnonzero(scan.valid)
             on_cycle(
-                CycleRecord(
-                    index=index,
-                    stamp=stamp,
-                    pose=pose_tuple(pose),
+                replace(
+                    cycle_record,
                     true_pose=pose_tuple(true_pose),
-                    points=points,
-                    dynamic=mask[valid],
-                    objects=[
-                        ObjectRecord(center=o.center, bbox=o.bbox, track=o.track, velocity=o.velocity) for o in objects
-                    ],
-                    predictions=detector.predictions(nav_cfg.prediction_horizon, nav_cfg.prediction_step),
-                    path=step.path,
-                    replan=step.replan,
-                    stopped=step.stopped,
-                    evasive=step.evasive,
-                    goal=navigator.goal,
                     command=(float(velocity[0]), float(velocity[1]), 0.0),
-                    grid=snapshot if map_rebuilt else None,
-                    cycle_ms=elapsed_ms,
                     movers=movers_now,
-                    robot_radius=nav_cfg.robot_radius,
                 )
             )
         if progress is not None:
