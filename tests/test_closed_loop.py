@@ -16,7 +16,8 @@ from dynslam.geometry import compose
 from dynslam.navigation import NavigationConfig, Navigator
 from dynslam.perception.detection import DynamicObject
 from dynslam.sim import load_simulator
-from dynslam.sim.closed_loop import ClosedLoopConfig, StaticTruth, run
+from dynslam.sim.closed_loop import ClosedLoopConfig, run
+from dynslam.sim.truth import StaticTruth
 
 E2E_ROOM = Path(__file__).parent / "data" / "e2e-room.toml"
 
@@ -285,3 +286,24 @@ def test_the_cycle_records_each_step_and_estimates_the_velocity_from_its_poses()
         # A velocity the driver measured is the one planned from.
         assert measured.step(scan, scan.stamp, (0.25, -0.5), None, pose=scan.pose).velocity == (0.25, -0.5)
     assert k == 40 and np.hypot(*record.velocity) > 0.1  # the sensor drives through the hall
+
+
+def test_one_collision_monitor_measures_people_as_discs_and_carts_as_boxes() -> None:
+    from dynslam.sim.truth import CollisionMonitor
+
+    monitor = CollisionMonitor(load_simulator("busy-hall", 0), robot_radius=0.3)
+    assert monitor.cart_sizes == {6: (1.4, 0.8)}
+    # A cart 1.4 m x 0.8 m heading along +x at the origin, a person at (0, 3).
+    cart = {"id": 6, "pose": (0.0, 0.0, 0.0)}
+    person = {"id": 0, "pose": (0.0, 3.0, 0.0)}
+    # Beside the cart's long side, 0.05 m off its box: a collision begins, once.
+    assert monitor.update([cart, person], (0.0, -0.75)) == [(6, pytest.approx(0.05))]
+    assert monitor.update([cart, person], (0.2, -0.75)) == []
+    assert monitor.collisions == 1 and monitor.min_gap == pytest.approx(0.05)
+    # 0.15 m off the long side: clear, where a disc of 0.7 m round the cart would overlap.
+    assert monitor.update([cart, person], (0.0, -0.85)) == []
+    # The person's disc of 0.25 m: 0.05 m off it begins another episode.
+    assert monitor.update([cart, person], (0.0, 2.4)) == [(0, pytest.approx(0.05))]
+    # Parted and back: the cart again.
+    assert monitor.update([cart, person], (0.0, -0.75)) == [(6, pytest.approx(0.05))]
+    assert monitor.collisions == 3

@@ -11,30 +11,24 @@ free space mapped.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Callable, Literal
 
 import numpy as np
 
-from dynslam import _core
 from dynslam.autonomy.cycle import Cycle
 from dynslam.errors import DynslamError
-from dynslam.geometry import compose, pose_tuple, rotate, to_body
+from dynslam.geometry import compose, pose_tuple, rotate
 from dynslam.io.worlds import load_simulator
 from dynslam.navigation import NavigationConfig
 from dynslam.perception.detection import DetectorConfig
 from dynslam.perception.slam import Slam
 from dynslam.records import CycleRecord, GridSnapshot, RunRecord
+from dynslam.sim.truth import PERSON_RADIUS, CollisionMonitor, StaticTruth, start_pose
 from dynslam.sim.world import to_scan
 
-__all__ = ["ClosedLoopConfig", "RunMetrics", "RunResult", "StaticTruth", "run"]
-
-#: Footprint radius (m) of a person in the collision metric: legs or body of 0.22 m with swing.
-PERSON_RADIUS = 0.25
-#: Footprints closer than this (m) count as a collision, as the issue defines it.
-COLLISION_GAP = 0.1
+__all__ = ["ClosedLoopConfig", "RunMetrics", "RunResult", "run"]
 
 
 @dataclass
@@ -128,86 +122,6 @@ class RunResult:
     record: RunRecord
 
 
-class StaticTruth:
-    """The static world as the simulator knows it, on a 0.1 m grid: clearance, the shortest
-    path, and the free space a robot of ``robot_radius`` can reach from ``start``."""
-
-    RESOLUTION = 0.1
-
-    def __init__(self, sim: _core.Simulator, start: np.ndarray, robot_radius: float) -> None:
-        bounds = sim.static_bounds()
-        if bounds is None:
-            raise DynslamError(f"scenario {sim.name}: no static world to navigate in")
-        res = self.RESOLUTION
-        x0, y0, x1, y1 = bounds[0] - 1.0, bounds[1] - 1.0, bounds[2] + 1.0, bounds[3] + 1.0
-        self.origin = (x0, y0)
-        self.width = int(math.ceil((x1 - x0) / res))
-        self.height = int(math.ceil((y1 - y0) / res))
-        self.clearance = sim.static_clearance(self.origin, self.width, self.height, res)
-        self.robot_radius = robot_radius
-        self.start = (float(start[0]), float(start[1]))
-        self.reachable = self._flood(self.clearance > robot_radius, self._cell(*self.start))
-
-    def _cell(self, x: float, y: float) -> tuple[int, int]:
-        ix = int(math.floor((x - self.origin[0]) / self.RESOLUTION))
-        iy = int(math.floor((y - self.origin[1]) / self.RESOLUTION))
-        return (min(max(ix, 0), self.width - 1), min(max(iy, 0), self.height - 1))
-
-    def clearance_at(self, x: float, y: float) -> float:
-        """Distance (m) from (x, y) to the nearest static obstacle, to the grid's 0.1 m."""
-        ix, iy = self._cell(x, y)
-        return float(self.clearance[iy, ix])
-
-    @staticmethod
-    def _flood(free: np.ndarray, seed: tuple[int, int]) -> np.ndarray:
-        """Cells of ``free`` 4-connected to ``seed`` (a breadth-first fill)."""
-        from collections import deque
-
-        h, w = free.shape
-        out = np.zeros_like(free, dtype=bool)
-        ix, iy = seed
-        if not free[iy, ix]:
-            return out
-        out[iy, ix] = True
-        queue = deque([(ix, iy)])
-        while queue:
-            x, y = queue.popleft()
-            for nx, ny in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
-                if 0 <= nx < w and 0 <= ny < h and free[ny, nx] and not out[ny, nx]:
-                    out[ny, nx] = True
-                    queue.append((nx, ny))
-        return out
-
-    def shortest_path_length(self, start: Sequence[float] | np.ndarray, goal: Sequence[float]) -> float | None:
-        """Length (m) of the shortest path for the robot from ``start`` to ``goal`` in the static
-        map (A* on this grid, then line-of-sight shortcuts), or None when there is none."""
-        classes = np.where(self.clearance <= self.RESOLUTION * 0.71, 100, 0).astype(np.int8)
-        nav = _core.NavMap.from_classes(
-            classes, self.RESOLUTION, list(self.origin), robot_radius=self.robot_radius,
-            inflation_radius=self.robot_radius, cost_scale=0.0, unknown="lethal",
-        )
-        plan = nav.plan([float(start[0]), float(start[1])], [float(goal[0]), float(goal[1])])
-        if plan is None:
-            return None
-        path = nav.smooth(plan["path"], 0.0)
-        return float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
-
-    def coverage(self, grid: GridSnapshot) -> float:
-        """Share of the reachable free space that ``grid`` knows (free or occupied)."""
-        ys, xs = np.nonzero(self.reachable)
-        if len(xs) == 0:
-            return 0.0
-        wx = self.origin[0] + (xs + 0.5) * self.RESOLUTION
-        wy = self.origin[1] + (ys + 0.5) * self.RESOLUTION
-        gx = np.floor((wx - grid.origin[0]) / grid.resolution).astype(np.int64)
-        gy = np.floor((wy - grid.origin[1]) / grid.resolution).astype(np.int64)
-        h, w = grid.cells.shape
-        inside = (gx >= 0) & (gx < w) & (gy >= 0) & (gy < h)
-        known = np.zeros(len(xs), dtype=bool)
-        known[inside] = grid.cells[gy[inside], gx[inside]] != -1
-        return float(known.mean())
-
-
 class _Odometry:
     """Wheel odometry: the commanded body-frame motion with a seeded relative error."""
 
@@ -220,18 +134,6 @@ class _Odometry:
         scale = 1.0 + self.noise * self.rng.standard_normal(3)
         step = np.array([vx * dt, vy * dt, omega * dt]) * scale
         self.pose = compose(self.pose, step)
-
-
-def _footprint_gap(mover: dict, size: tuple[float, float] | None, robot: np.ndarray, robot_radius: float) -> float:
-    """Gap (m) between the robot's disc and a mover's footprint: a person's disc of
-    PERSON_RADIUS, or a cart's box of ``size`` (length, width) along its heading."""
-    if size is None:
-        x, y, _ = mover["pose"]
-        return math.hypot(robot[0] - x, robot[1] - y) - PERSON_RADIUS - robot_radius
-    along, across = to_body(mover["pose"], robot[:2])
-    ox = max(abs(along) - size[0] / 2.0, 0.0)
-    oy = max(abs(across) - size[1] / 2.0, 0.0)
-    return math.hypot(ox, oy) - robot_radius
 
 
 def run(
@@ -253,13 +155,8 @@ def run(
         raise DynslamError(f"max_time must be a positive number of seconds, got {config.max_time}")
     sim = load_simulator(config.scenario, config.seed)
     angles = sim.angles
-    kinds = sim.mover_kinds()
-    spec_movers = json.loads(sim.spec_json()).get("movers", [])
-    cart_sizes = {
-        i: (float(m["size"][0]), float(m["size"][1])) for i, m in enumerate(spec_movers) if kinds[i] == "cart"
-    }
     dt = sim.interval
-    start = np.array(_start_pose(sim), dtype=np.float64)
+    start = np.array(start_pose(sim), dtype=np.float64)
     sim.set_pose([float(v) for v in start])
     sim.set_give_way(nav_cfg.robot_radius if config.people == "yielding" else None)
     truth = StaticTruth(sim, start, nav_cfg.robot_radius)
@@ -288,10 +185,8 @@ def run(
     object_centers: list[tuple[float, float]] = []
     object_tracks: list[int] = []
     cycle_ms: list[float] = []
-    collisions = 0
+    contacts = CollisionMonitor(sim, nav_cfg.robot_radius)
     collisions_at_rest = 0
-    in_contact: set[int] = set()
-    min_mover_gap = math.inf
     min_static_gap = math.inf
     goal_time: float | None = None
     evasive_cycles = 0
@@ -327,23 +222,16 @@ def run(
         if len(true_trajectory) > 1:
             path_length += float(np.hypot(*(true_trajectory[-1][:2] - true_trajectory[-2][:2])))
         movers_now = []
-        touching: set[int] = set()
         for m in s.movers:
             x, y = m["pose"][0], m["pose"][1]
-            size = cart_sizes.get(int(m["id"]))
+            size = contacts.cart_sizes.get(int(m["id"]))
             r = PERSON_RADIUS if size is None else 0.5 * math.hypot(*size)
             movers_now.append((int(m["id"]), float(x), float(y), r))
             if m["speed"] > 0 or m["id"] not in mover_tracks:
                 mover_tracks.setdefault(int(m["id"]), []).append((float(x), float(y)))
-            gap = _footprint_gap(m, size, true_pose, nav_cfg.robot_radius)
-            min_mover_gap = min(min_mover_gap, gap)
-            if gap < COLLISION_GAP:
-                touching.add(int(m["id"]))
-        began = len(touching - in_contact)
-        collisions += began
+        began = contacts.update(s.movers, true_pose)
         if executed < 0.05:
-            collisions_at_rest += began
-        in_contact = touching
+            collisions_at_rest += len(began)
         min_static_gap = min(min_static_gap, truth.clearance_at(true_pose[0], true_pose[1]) - nav_cfg.robot_radius)
         for o in cycle_record.objects:
             object_centers.append(o.center)
@@ -388,9 +276,9 @@ def run(
         people=config.people,
         cycles=index,
         time_s=stamp,
-        collisions=collisions,
+        collisions=contacts.collisions,
         collisions_at_rest=collisions_at_rest,
-        min_mover_gap=min_mover_gap,
+        min_mover_gap=contacts.min_gap,
         min_static_gap=min_static_gap,
         goal_reached=None if goal is None else goal_time is not None,
         time_to_goal_s=goal_time,
@@ -420,13 +308,3 @@ def run(
         title=f"{config.scenario} seed {config.seed}: {config.mode}",
     )
     return RunResult(metrics=metrics, record=record)
-
-
-def _start_pose(sim: _core.Simulator) -> tuple[float, float, float]:
-    """The scenario's sensor pose, or the start of its scripted sensor path."""
-    sensor = json.loads(sim.spec_json()).get("sensor", {})
-    path = sensor.get("path") or []
-    if len(path) >= 1:
-        return (float(path[0][0]), float(path[0][1]), 0.0)
-    pose = sensor.get("pose", [0.0, 0.0, 0.0])
-    return (float(pose[0]), float(pose[1]), float(pose[2]))

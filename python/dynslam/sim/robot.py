@@ -21,8 +21,8 @@ host's SLAM estimates; the gap between the two is the SLAM error.
 
 Ground truth (:attr:`SimulatedRobot.truth`, a :class:`RobotTruth`): the true poses and
 velocities, the smallest gap between the robot's footprint (``robot_radius``, 0.3 m) and any
-person's (0.25 m; carts 0.7 m), collisions (footprints closer than 0.1 m, counted once per
-contact), watchdog stops, distance driven.
+person's (a disc of 0.25 m) or cart's (its box), collisions (footprints closer than 0.1 m,
+counted once per contact; :class:`~dynslam.sim.truth.CollisionMonitor`, as in the closed loop), watchdog stops, distance driven.
 
 The robot's end keeps nothing on disk: the link's session handshake
 (``docs/command-link-session.md``) is what makes frames recorded before a restart of either
@@ -36,7 +36,6 @@ paths it prints, one for ``dynslam sim-robot --radio`` and one for ``dynslam liv
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import threading
@@ -50,17 +49,11 @@ import numpy as np
 
 from dynslam.errors import DynslamError
 from dynslam.geometry import pose_tuple
+from dynslam.sim.truth import CollisionMonitor, start_pose
 
 __all__ = ["RobotTruth", "SimulatedRobot"]
 
 log = logging.getLogger("dynslam.sim.robot")
-
-#: Footprint radius (m) of a person and of a cart in the collision metric (as closed_loop).
-PERSON_RADIUS = 0.25
-CART_RADIUS = 0.7
-#: Footprints closer than this (m) count as a collision.
-COLLISION_GAP = 0.1
-
 
 @dataclass
 class RobotTruth:
@@ -134,8 +127,7 @@ class SimulatedRobot:
         self.interval = float(self.sim.interval)
         self.rate_hz = float(rate_hz)
         self.robot_radius = robot_radius
-        self.kinds = self.sim.mover_kinds()
-        self.start_pose = pose_tuple(start if start is not None else _start_pose(self.sim))
+        self.start_pose = pose_tuple(start if start is not None else start_pose(self.sim))
         self.sim.set_pose(list(self.start_pose))
         self.sim.set_give_way(robot_radius if people == "yielding" else None)
         self.pose = self.start_pose
@@ -162,7 +154,7 @@ class SimulatedRobot:
         )
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
-        self._in_contact: set[int] = set()
+        self._contacts = CollisionMonitor(self.sim, robot_radius)
         self.started_at: float | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -266,18 +258,10 @@ class SimulatedRobot:
             raise
 
     def _check_movers(self, s: Any, now: float) -> None:
-        x, y = self.pose[0], self.pose[1]
-        touching: set[int] = set()
-        for m in s.movers:
-            r = CART_RADIUS if self.kinds[m["id"]] == "cart" else PERSON_RADIUS
-            gap = math.hypot(m["pose"][0] - x, m["pose"][1] - y) - r - self.robot_radius
-            self.truth.min_gap = min(self.truth.min_gap, gap)
-            if gap < COLLISION_GAP:
-                touching.add(int(m["id"]))
-                if int(m["id"]) not in self._in_contact:
-                    self.truth.collision_log.append((now, int(m["id"]), gap))
-        self.truth.collisions += len(touching - self._in_contact)
-        self._in_contact = touching
+        for mover, gap in self._contacts.update(s.movers, self.pose):
+            self.truth.collision_log.append((now, mover, gap))
+        self.truth.min_gap = self._contacts.min_gap
+        self.truth.collisions = self._contacts.collisions
 
     # -- queries ---------------------------------------------------------------------------
 
@@ -307,13 +291,3 @@ class SimulatedRobot:
             "replies": st.replies,
             "airtime_s": st.airtime_s,
         }
-
-
-def _start_pose(sim: Any) -> tuple[float, float, float]:
-    """The world's sensor pose, or the start of its scripted path."""
-    sensor = json.loads(sim.spec_json()).get("sensor", {})
-    path = sensor.get("path") or []
-    if path:
-        return (float(path[0][0]), float(path[0][1]), 0.0)
-    pose = sensor.get("pose", [0.0, 0.0, 0.0])
-    return (float(pose[0]), float(pose[1]), float(pose[2]))
