@@ -17,11 +17,11 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from dynslam.cli import main
-from dynslam.datasets import Scan, open_dataset
+from dynslam.cli.export import write_run_bag
 from dynslam.errors import DynslamError
-from dynslam.export import write_run_bag
-from dynslam.mapping import build_map
-from dynslam.maps import crop_map
+from dynslam.io.datasets import Scan, open_dataset
+from dynslam.io.mapfiles import crop_map
+from dynslam.perception.occupancy import build_map
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 EXE = shutil.which("dynslam") or str(Path(sys.executable).with_name("dynslam"))

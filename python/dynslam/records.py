@@ -81,6 +81,9 @@ class CycleRecord:
     movers: list[tuple[int, float, float, float]] = field(default_factory=list)
     #: Robot footprint radius in metres.
     robot_radius: float = 0.3
+    #: The robot's world-frame velocity (vx, vy) the cycle planned from: measured by the driver
+    #: (the simulator), or estimated from the last poses (the live robot).
+    velocity: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass
@@ -101,7 +104,7 @@ class RunRecord:
     goals: list[tuple[float, float]]
     #: Where the robot stopped for an object (x, y).
     stops: list[tuple[float, float]]
-    #: The metrics of the run (see dynslam.closed_loop.RunMetrics.to_dict()).
+    #: The metrics of the run (see dynslam.sim.closed_loop.RunMetrics.to_dict()).
     metrics: dict[str, Any]
     #: A title for pictures.
     title: str = ""
