@@ -10,10 +10,12 @@ and feeds every scan to :class:`dynslam.slam.Slam` without odometry, as ``dynsla
 --no-log-poses`` does; ``keep_scans`` is off unless ``--keep-scans`` (a robot running for hours
 builds its map incrementally). Every ``--every`` scans it prints the process's resident memory
 (VmRSS), the median and 95th percentile milliseconds per scan of SLAM alone over those scans
-(the simulator is timed apart), keyframes, loop closures, match warnings and the laps driven.
+(the simulator is timed apart) and the 95th percentile of the thread's CPU time per scan (which
+other work on a shared machine does not inflate), keyframes, loop closures, match warnings and the laps driven.
 
-At the end: RSS growth per 1000 scans after the first lap (least squares over the reports) and
-how flat the p95 is (largest over smallest report after the first lap). The issue's targets:
+At the end: RSS growth per 1000 scans after the first lap (least squares over the reports whose
+whole block of scans lies after it) and how flat the p95 is (largest over smallest of those
+reports). The issue's targets:
 growth under 1 MB per 1000 scans, p95 flat within 20 %.
 """
 
@@ -150,9 +152,10 @@ def main(argv: list[str] | None = None) -> int:
         f"soak: {args.scans} scans at 10 Hz around a {loop_length():.1f} m loop at {args.speed} m/s "
         f"({lap_scans:.0f} scans a lap), keep_scans={args.keep_scans}, walker={args.walker}"
     )
-    print(f"{'scans':>7} {'laps':>6} {'RSS MB':>8} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'kf':>6} {'loops':>6} {'warn':>5} {'sim s':>6}")
+    print(f"{'scans':>7} {'laps':>6} {'RSS MB':>8} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7} {'cpu p95':>7} {'kf':>6} {'loops':>6} {'warn':>5} {'sim s':>6}")
     reports = []
     times: list[float] = []
+    cpu: list[float] = []
     sim_s = 0.0
     for k in range(1, args.scans + 1):
         t0 = time.perf_counter()
@@ -160,9 +163,10 @@ def main(argv: list[str] | None = None) -> int:
         scan = to_scan(sim, s, angles)
         # No odometry, as `dynslam slam --no-log-poses`.
         scan.pose = None
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         slam.update(scan)
         times.append((time.perf_counter() - t1) * 1e3)
+        cpu.append((time.thread_time() - c1) * 1e3)
         sim_s += t1 - t0
         if k % args.every == 0 or k == args.scans:
             ms = np.asarray(times)
@@ -173,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
                 "p50_ms": float(np.percentile(ms, 50)),
                 "p95_ms": float(np.percentile(ms, 95)),
                 "max_ms": float(ms.max()),
+                "cpu_p95_ms": float(np.percentile(np.asarray(cpu), 95)),
                 "keyframes": slam.keyframes,
                 "loop_closures": slam.loop_closures,
                 "warnings": slam.warnings["total"],
@@ -180,29 +185,32 @@ def main(argv: list[str] | None = None) -> int:
             reports.append(r)
             print(
                 f"{k:>7} {r['laps']:>6.1f} {r['rss_mb']:>8.1f} {r['p50_ms']:>7.2f} {r['p95_ms']:>7.2f} "
-                f"{r['max_ms']:>7.1f} {r['keyframes']:>6} {r['loop_closures']:>6} {r['warnings']:>5} {sim_s:>6.1f}",
+                f"{r['max_ms']:>7.1f} {r['cpu_p95_ms']:>7.2f} {r['keyframes']:>6} {r['loop_closures']:>6} {r['warnings']:>5} {sim_s:>6.1f}",
                 flush=True,
             )
-            times = []
+            times, cpu = [], []
     t0 = time.perf_counter()
     slam.finish()
     finish_s = time.perf_counter() - t0
-    after = [r for r in reports if r["laps"] >= 1.0 and r["scans"] % args.every == 0]
-    growth = p95_ratio = math.nan
+    # Reports whose whole block of scans lies after the first lap (the lap that maps).
+    after = [r for r in reports if (r["scans"] - args.every) / lap_scans >= 1.0 and r["scans"] % args.every == 0]
+    growth = p95_ratio = cpu_ratio = math.nan
     if len(after) >= 2:
         x = np.array([r["scans"] for r in after], dtype=np.float64)
         y = np.array([r["rss_mb"] for r in after])
         growth = float(np.polyfit(x / 1000.0, y, 1)[0])
         p95 = np.array([r["p95_ms"] for r in after])
         p95_ratio = float(p95.max() / p95.min())
+        cpu95 = np.array([r["cpu_p95_ms"] for r in after])
+        cpu_ratio = float(cpu95.max() / cpu95.min())
     print(
         f"after the first lap: RSS growth {growth:.2f} MB per 1000 scans (target < 1), p95 largest/"
-        f"smallest {p95_ratio:.2f} (target <= 1.2); finish() {finish_s:.1f} s"
+        f"smallest {p95_ratio:.2f} (target <= 1.2), of CPU time {cpu_ratio:.2f}; finish() {finish_s:.1f} s"
     )
     if args.json:
         text = json.dumps(
             {"args": vars(args), "reports": reports, "rss_growth_mb_per_1000": growth,
-             "p95_ratio": p95_ratio, "finish_seconds": finish_s},
+             "p95_ratio": p95_ratio, "cpu_p95_ratio": cpu_ratio, "finish_seconds": finish_s},
             indent=2,
         )
         if args.json == "-":

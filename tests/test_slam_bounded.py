@@ -22,8 +22,9 @@ from dynslam.errors import DynslamError
 from dynslam.mapping import DEFAULT_MAX_MAP_CELLS, build_map, check_map_size, map_extent
 from dynslam.slam import Slam
 
-#: The settings before the check: every match trusted, no speed limits.
-TRUSTING = {"min_constraint": 0.0, "max_speed": 1e4, "max_turn_rate": 1e6, "fallback_decay": 1e6}
+#: The settings before the check: every match trusted, no speed limits (and no keyframe reuse,
+#: which came later).
+TRUSTING = {"min_constraint": 0.0, "max_speed": 1e4, "max_turn_rate": 1e6, "fallback_decay": 1e6, "reuse_keyframes": False}
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +40,7 @@ def _steps(slam: Slam) -> np.ndarray:
     return np.hypot(*np.diff(poses[:, :2], axis=0).T)
 
 
-def _run(log: Path, **config: float) -> Slam:
+def _run(log: Path, **config: float | bool) -> Slam:
     slam = Slam(config)
     for scan in open_dataset(log, use_poses=False):
         slam.update(scan)

@@ -52,6 +52,13 @@ pub struct SlamConfig {
     pub keyframe_distance: f64,
     /// ... or turned this much from it (degrees). Default 10.
     pub keyframe_angle: f64,
+    /// In mapped space, reuse keyframes instead of adding new ones: a scan due to become a
+    /// keyframe whose trusted match was made against a local map holding a keyframe within
+    /// [`SlamConfig::keyframe_distance`] and [`SlamConfig::keyframe_angle`] of it takes that
+    /// keyframe as its reference instead, so that driving through mapped space adds no
+    /// keyframes, graph nodes or loop closures. Off: every due scan becomes a keyframe (the
+    /// behaviour before). Default true.
+    pub reuse_keyframes: bool,
     /// The laser's pose in the robot (odometry) frame [x, y, θ in degrees]. Default 0.
     pub laser_offset: [f64; 3],
     /// Whether loop closure runs. Default true.
@@ -126,6 +133,7 @@ impl Default for SlamConfig {
             refine_rotation_weight: 0.005,
             keyframe_distance: 0.25,
             keyframe_angle: 10.0,
+            reuse_keyframes: true,
             laser_offset: [0.0; 3],
             loop_closure: true,
             loop_radius: 5.0,

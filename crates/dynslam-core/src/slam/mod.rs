@@ -72,6 +72,7 @@ pub mod pipeline;
 pub mod pose_graph;
 pub mod preprocess;
 pub mod refine;
+pub mod spatial;
 
 pub use config::SlamConfig;
 pub use pipeline::{MatchQuality, MatchWarnings, ScanUpdate, Slam};

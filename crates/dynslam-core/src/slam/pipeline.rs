@@ -9,6 +9,7 @@ use super::loop_closure;
 use super::pose_graph::{Edge, OptimizeParams, PoseGraph};
 use super::preprocess::{scan_points, scan_segments, voxel_filter, Segment};
 use super::refine::{RefineParams, Refined};
+use super::spatial::GridIndex;
 use crate::error::{finite, CoreError, Result};
 use crate::geometry::{wrap_angle, Pose2, RangeLimits};
 
@@ -141,6 +142,13 @@ pub struct Slam {
     loop_closures: usize,
     laser_offset: Pose2,
     warnings: MatchWarnings,
+    /// The keyframes' positions, filed for the searches near a pose (reuse, loop closure, the
+    /// local map in mapped space); refiled after every optimisation.
+    index: GridIndex,
+    /// The keyframe new scans are kept relative to: the last one made, or the one reused.
+    anchor: Option<usize>,
+    /// Scans that took an existing keyframe as their reference instead of becoming one.
+    reused: usize,
 }
 
 /// The Hessian of a match in the laser frame of its pose, per scan point (`n` of them) and with
@@ -176,6 +184,15 @@ const FOLLOW_ROTATION: f64 = 0.0017;
 const CONSTRAINT_FLOOR: f64 = 1e-4;
 /// Loop-closure submaps kept for reuse.
 const CHAIN_CACHE: usize = 6;
+/// Cell of the keyframe index (m).
+const INDEX_CELL: f64 = 1.0;
+/// A local map in mapped space is gathered anew once the reused keyframe is this share of
+/// [`Slam::local_radius`] from where it was gathered: the map still covers the view there (each
+/// keyframe's scan reaches far beyond its own position), and rebuilds stay rare enough (one in
+/// about 30 scans at 1 m/s and 10 Hz) not to set the 95th percentile of time per scan.
+const RECENTRE: f64 = 0.75;
+/// Room (m) on every side of the keyframes' extent a local map keeps for keyframes to come.
+const LOCAL_MARGIN: f64 = 5.0;
 
 /// A [`LocalMap`] made of some keyframes, and what it takes to keep it in step with the graph.
 #[derive(Debug, Clone)]
@@ -186,6 +203,9 @@ struct Submap {
     members: Vec<(usize, Pose2)>,
     /// For loop-closure submaps: the block of keyframes it covers.
     block: usize,
+    /// For a local map of the keyframes around a place (in mapped space): the keyframe it was
+    /// gathered around. `None` for a map of the last keyframes made.
+    centre: Option<usize>,
 }
 
 impl Submap {
@@ -202,7 +222,7 @@ impl Submap {
             list.push((i, rel));
         }
         let map = LocalMap::build(&segments, frame, cfg.resolution, cfg.sigma, window, margin);
-        Some(Self { map, members: list, block })
+        Some(Self { map, members: list, block, centre: None })
     }
 
     /// Moves the map's frame to where the graph now has its first keyframe, if the others kept
@@ -255,6 +275,9 @@ impl Slam {
             travelled: 0.0,
             loop_closures: 0,
             warnings: MatchWarnings::default(),
+            index: GridIndex::new(INDEX_CELL),
+            anchor: None,
+            reused: 0,
         })
     }
 
@@ -276,6 +299,12 @@ impl Slam {
     /// Loop closures accepted so far.
     pub fn loop_closures(&self) -> usize {
         self.loop_closures
+    }
+
+    /// Scans that were due to become keyframes but took an existing keyframe of the map as
+    /// their reference instead ([`SlamConfig::reuse_keyframes`]).
+    pub fn reused(&self) -> usize {
+        self.reused
     }
 
     /// Scans whose match could not be trusted so far, by reason.
@@ -371,18 +400,25 @@ impl Slam {
             self.last_odometry = Some((o, index));
         }
 
-        // A keyframe?
+        // A keyframe, or one of the map's reused?
         let mut keyframe = None;
         let mut closures = 0;
         if points.len() >= self.config.min_points {
-            let due = match self.graph.poses().last() {
+            let due = match self.anchor_pose() {
                 None => true,
-                Some(last) => {
-                    let d = between(last, &pose);
+                Some(anchor) => {
+                    let d = between(&anchor, &pose);
                     (d.x * d.x + d.y * d.y).sqrt() >= self.config.keyframe_distance || d.theta.abs() >= self.config.keyframe_angle.to_radians()
                 }
             };
-            if due {
+            // Only a trusted match says where the scan lies among the map's keyframes.
+            let trusted = matched.is_some() && !quality.fallback();
+            let reuse = if due && trusted && self.config.reuse_keyframes { self.reusable(&pose) } else { None };
+            if let Some(j) = reuse {
+                self.anchor = Some(j);
+                self.reused += 1;
+                self.recentre_local_map(j);
+            } else if due {
                 let segments = scan_segments(ranges, angles, lo, hi);
                 let k = self.add_keyframe(pose, &points, segments, match_points, matched.as_ref())?;
                 keyframe = Some(k);
@@ -392,18 +428,18 @@ impl Slam {
                     let params = OptimizeParams { iterations: self.config.graph_iterations, kernel_width: self.config.kernel_width, tolerance: 1e-4 };
                     // A failed solve leaves the graph as it was: the front end carries on.
                     let _ = self.graph.optimize(&params);
+                    self.refile();
                 }
                 self.update_local_map(k, closures > 0);
             }
         }
-        let last_kf = self.graph.poses().len().checked_sub(1);
-        let relative = match (keyframe, last_kf.and_then(|k| self.graph.poses().get(k))) {
+        let relative = match (keyframe, self.anchor_pose()) {
             // A keyframe is its own reference, wherever the optimisation has moved it.
             (Some(_), _) => Pose2::default(),
-            (None, Some(kf)) => between(kf, &pose),
+            (None, Some(kf)) => between(&kf, &pose),
             (None, None) => pose,
         };
-        self.records.push(Record { stamp, keyframe: last_kf, relative });
+        self.records.push(Record { stamp, keyframe: self.anchor, relative });
         if closures > 0 {
             // The optimisation moved the keyframes: the scan moves with its own.
             self.last_pose = self.record_pose(&self.records[index]);
@@ -424,11 +460,87 @@ impl Slam {
         if self.loop_closures > 0 {
             let params = OptimizeParams { iterations: self.config.final_iterations, kernel_width: self.config.kernel_width, tolerance: 1e-5 };
             self.graph.optimize(&params)?;
+            self.refile();
         }
         if let Some(r) = self.records.last() {
             self.last_pose = self.record_pose(r);
         }
         Ok(())
+    }
+
+    /// The current pose of the keyframe new scans are kept relative to.
+    fn anchor_pose(&self) -> Option<Pose2> {
+        self.anchor.and_then(|a| self.graph.poses().get(a)).copied()
+    }
+
+    /// Files the keyframes anew at the graph's poses (after an optimisation moved them).
+    fn refile(&mut self) {
+        self.index.rebuild(self.graph.poses().iter().map(|p| p.position()));
+    }
+
+    /// The keyframe of the local map that a scan at `pose`, due to become a keyframe, can take
+    /// as its reference instead: within [`SlamConfig::keyframe_distance`] and
+    /// [`SlamConfig::keyframe_angle`] of it (the view a new keyframe would add is already
+    /// there), nearest first. Only the local map's keyframes qualify, for the scan was matched
+    /// against them: its pose relative to them is measured, not merely estimated.
+    fn reusable(&self, pose: &Pose2) -> Option<usize> {
+        let sub = self.local.as_ref()?;
+        let (kd, ka) = (self.config.keyframe_distance, self.config.keyframe_angle.to_radians());
+        let poses = self.graph.poses();
+        self.index
+            .within(pose.position(), kd)
+            .into_iter()
+            .filter(|&(j, d)| d < kd && Some(j) != self.anchor && sub.members.iter().any(|(m, _)| *m == j))
+            .filter_map(|(j, d)| {
+                let turn = wrap_angle(poses.get(j)?.theta - pose.theta).abs();
+                (turn < ka).then_some((j, d / kd + turn / ka))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(j, _)| j)
+    }
+
+    /// Radius (m) around a place within which a local map in mapped space gathers keyframes:
+    /// the path [`SlamConfig::local_keyframes`] would span, on either side.
+    fn local_radius(&self) -> f64 {
+        let c = &self.config;
+        (c.local_keyframes as f64 * c.keyframe_distance * 0.5).max(c.keyframe_distance)
+    }
+
+    /// The local map of the keyframes around keyframe `k`: the
+    /// [`SlamConfig::local_keyframes`] nearest within [`Slam::local_radius`], whatever pass
+    /// they came from (found through the index, not a pass over all keyframes).
+    fn submap_around(&self, k: usize) -> Option<Submap> {
+        let poses = self.graph.poses();
+        let mut near = self.index.within(poses.get(k)?.position(), self.local_radius());
+        near.sort_by(|a, b| a.1.total_cmp(&b.1));
+        near.truncate(self.config.local_keyframes);
+        let mut members: Vec<usize> = near.into_iter().map(|(i, _)| i).collect();
+        if !members.contains(&k) {
+            members.push(k);
+        }
+        members.sort_unstable();
+        let mut sub = Submap::build(&self.keyframes, poses, &members, &self.config, self.config.search_linear, LOCAL_MARGIN, 0)?;
+        sub.centre = Some(k);
+        Some(sub)
+    }
+
+    /// After keyframe `j` was reused: a local map of the keyframes around a place is gathered
+    /// anew around `j` once `j` is [`RECENTRE`] of its radius from where it was gathered. A map of the
+    /// last keyframes made, which held `j`, is kept.
+    fn recentre_local_map(&mut self, j: usize) {
+        let poses = self.graph.poses();
+        let Some(centre) = self.local.as_ref().and_then(|s| s.centre) else {
+            return;
+        };
+        let far = match (poses.get(centre), poses.get(j)) {
+            (Some(a), Some(b)) => (a.position() - b.position()).norm() > RECENTRE * self.local_radius(),
+            _ => true,
+        };
+        if far {
+            if let Some(sub) = self.submap_around(j) {
+                self.local = Some(sub);
+            }
+        }
     }
 
     /// The prior of the next scan: odometry where there is some, else constant velocity.
@@ -574,20 +686,32 @@ impl Slam {
 
     fn add_keyframe(&mut self, pose: Pose2, points: &[Point2<f64>], segments: Vec<Segment>, match_points: Vec<Point2<f64>>, fit: Option<&Refined>) -> Result<usize> {
         let k = self.graph.add_node(pose)?;
-        if k > 0 {
-            let from = k - 1;
+        // Tied to the keyframe the scans before it were kept relative to: the last one made, or
+        // in mapped space the one reused.
+        if let Some(from) = self.anchor.filter(|&a| a < k) {
             let z = between(&self.graph.poses()[from], &pose);
             let information = self.information(fit, pose.theta);
             self.graph.add_edge(Edge { from, to: k, measurement: z, information, robust: false })?;
         }
         self.keyframes.push(Keyframe { points: voxel_filter(points, self.config.resolution * 0.5), segments, match_points, travelled: self.travelled });
+        self.index.insert(k, pose.position());
+        self.anchor = Some(k);
         Ok(k)
     }
 
     /// Puts the new keyframe `k` into the local map, after an optimisation (`moved`) making
     /// the map follow the graph; rebuilds it from the last keyframes when it cannot follow, is
-    /// full, or has no room.
+    /// full, or has no room. With [`SlamConfig::reuse_keyframes`], after a loop closure
+    /// (`moved`) the map is gathered around `k` from every pass nearby instead: the closure
+    /// has put the old keyframes in step with the new one, and matching against them is what
+    /// lets the next scans reuse them.
     fn update_local_map(&mut self, k: usize, moved: bool) {
+        if moved && self.config.reuse_keyframes {
+            if let Some(sub) = self.submap_around(k) {
+                self.local = Some(sub);
+                return;
+            }
+        }
         let poses = self.graph.poses();
         let n = self.config.local_keyframes;
         if let Some(sub) = &mut self.local {
@@ -599,16 +723,23 @@ impl Slam {
         }
         let members: Vec<usize> = (self.keyframes.len().saturating_sub(n)..self.keyframes.len()).collect();
         // Room around the first keyframes' extent for the ones to come.
-        self.local = Submap::build(&self.keyframes, poses, &members, &self.config, self.config.search_linear, 5.0, 0);
+        self.local = Submap::build(&self.keyframes, poses, &members, &self.config, self.config.search_linear, LOCAL_MARGIN, 0);
     }
 
-    /// Tries to close loops from keyframe `k`; returns how many constraints it added.
+    /// Tries to close loops from keyframe `k`; returns how many constraints it added. The
+    /// candidates come from the keyframe index (the keyframes within
+    /// [`SlamConfig::loop_radius`], not a pass over all of them), at most
+    /// [`SlamConfig::loop_max_candidates`] matches a keyframe.
     fn close_loops(&mut self, k: usize) -> usize {
         let c = self.config.clone();
-        let poses = self.graph.poses().to_vec();
-        let positions: Vec<Point2<f64>> = poses.iter().map(|p| p.position()).collect();
-        let travelled: Vec<f64> = self.keyframes.iter().map(|kf| kf.travelled).collect();
-        let found = loop_closure::candidates(&positions, &travelled, k, c.loop_radius, c.loop_min_travel, c.loop_max_candidates);
+        let Some(here) = self.graph.poses().get(k).copied() else {
+            return 0;
+        };
+        let near = self.index.within(here.position(), c.loop_radius);
+        let keyframes = &self.keyframes;
+        let travelled = |i: usize| keyframes.get(i).map(|kf| kf.travelled);
+        let found = loop_closure::candidates(&near, travelled, k, c.loop_min_travel, c.loop_max_candidates);
+        let now = self.keyframes[k].travelled;
         let block_size = c.loop_chain.max(1);
         let mut tried_blocks = Vec::new();
         let mut added = 0;
@@ -623,11 +754,12 @@ impl Slam {
             tried_blocks.push(block);
             let lo = block.saturating_sub(1) * block_size;
             let hi = ((block + 2) * block_size).min(k);
-            let members: Vec<usize> = (lo..hi).filter(|&i| travelled[k] - travelled[i] >= c.loop_min_travel * 0.5).collect();
+            let members: Vec<usize> = (lo..hi).filter(|&i| now - self.keyframes[i].travelled >= c.loop_min_travel * 0.5).collect();
             if members.is_empty() {
                 continue;
             }
-            let Some(at) = self.chain_submap(block, &members, &poses) else {
+            let poses = self.graph.poses();
+            let Some(at) = chain_submap(&mut self.chains, &self.keyframes, &c, block, &members, poses) else {
                 continue;
             };
             let sub = &self.chains[at];
@@ -641,7 +773,7 @@ impl Slam {
                 penalty: PriorPenalty::default(),
                 refine: RefineParams { iterations: c.refine_iterations, translation_weight: 0.0, rotation_weight: 0.0 },
             };
-            let Some(fit) = sub.map.match_scan(scan, poses[k], &params) else {
+            let Some(fit) = sub.map.match_scan(scan, here, &params) else {
                 continue;
             };
             if fit.score < c.loop_min_score {
@@ -656,7 +788,8 @@ impl Slam {
                 }
             }
             // The constraint is to the candidate keyframe nearest the match.
-            let j = members.iter().copied().min_by(|&a, &b| (positions[a] - fit.pose.position()).norm().total_cmp(&(positions[b] - fit.pose.position()).norm())).unwrap_or(j);
+            let at_fit = fit.pose.position();
+            let j = members.iter().copied().min_by(|&a, &b| (poses[a].position() - at_fit).norm().total_cmp(&(poses[b].position() - at_fit).norm())).unwrap_or(j);
             let information = self.information(Some(&fit), fit.pose.theta);
             let z = between(&poses[j], &fit.pose);
             // An edge the graph refuses (it cannot happen with finite matches) is dropped, not
@@ -667,29 +800,30 @@ impl Slam {
         }
         added
     }
+}
 
-    /// The loop-closure submap of `members` (keyframe block `block`): from the cache if it is
-    /// there with the same members and can follow the graph, else built and cached. Returns its
-    /// index in the cache.
-    fn chain_submap(&mut self, block: usize, members: &[usize], poses: &[Pose2]) -> Option<usize> {
-        let hit = self.chains.iter().position(|s| s.block == block && s.members.len() == members.len() && s.members.iter().zip(members).all(|((a, _), b)| a == b));
-        let sub = match hit {
-            Some(at) => {
-                let mut sub = self.chains.remove(at);
-                if sub.follow(poses) {
-                    sub
-                } else {
-                    Submap::build(&self.keyframes, poses, members, &self.config, self.config.loop_search_linear, 0.0, block)?
-                }
+/// The loop-closure submap of `members` (keyframe block `block`) in the cache `chains`: from
+/// the cache if it is there with the same members and can follow the graph's `poses`, else
+/// built and cached. Returns its index in the cache.
+fn chain_submap(chains: &mut Vec<Submap>, keyframes: &[Keyframe], cfg: &SlamConfig, block: usize, members: &[usize], poses: &[Pose2]) -> Option<usize> {
+    let hit = chains.iter().position(|s| s.block == block && s.members.len() == members.len() && s.members.iter().zip(members).all(|((a, _), b)| a == b));
+    let build = || Submap::build(keyframes, poses, members, cfg, cfg.loop_search_linear, 0.0, block);
+    let sub = match hit {
+        Some(at) => {
+            let mut sub = chains.remove(at);
+            if sub.follow(poses) {
+                sub
+            } else {
+                build()?
             }
-            None => Submap::build(&self.keyframes, poses, members, &self.config, self.config.loop_search_linear, 0.0, block)?,
-        };
-        if self.chains.len() >= CHAIN_CACHE {
-            self.chains.remove(0);
         }
-        self.chains.push(sub);
-        Some(self.chains.len() - 1)
+        None => build()?,
+    };
+    if chains.len() >= CHAIN_CACHE {
+        chains.remove(0);
     }
+    chains.push(sub);
+    Some(chains.len() - 1)
 }
 
 #[cfg(test)]
@@ -818,9 +952,10 @@ mod tests {
         assert_eq!(slam.trajectory().len(), 2);
     }
 
-    /// The settings before the match-quality check: every match trusted, no speed limits.
+    /// The settings before the match-quality check: every match trusted, no speed limits (and
+    /// no keyframe reuse, which came later).
     fn trusting() -> SlamConfig {
-        SlamConfig { min_constraint: 0.0, max_speed: 1e4, max_turn_rate: 1e6, fallback_decay: 1e6, ..SlamConfig::default() }
+        SlamConfig { min_constraint: 0.0, max_speed: 1e4, max_turn_rate: 1e6, fallback_decay: 1e6, reuse_keyframes: false, ..SlamConfig::default() }
     }
 
     /// (largest step between scans, steps over 0.5 m, warnings) of SLAM without odometry.
@@ -917,6 +1052,89 @@ mod tests {
         w.count(&MatchQuality { jump: true, under_constrained: true, ..MatchQuality::default() });
         w.count(&MatchQuality::default());
         assert_eq!((w.unmatched, w.jumps, w.under_constrained, w.total()), (1, 1, 0, 2));
+    }
+
+    /// A room with a central block, pillars and shelves (the soak bench's, `benches/soak.py`)
+    /// and a 360° lidar driven `laps` times around a 22.5 m stadium-shaped loop around the
+    /// block at 1 m/s, 10 Hz.
+    fn loop_world(laps: usize) -> (Simulator, usize) {
+        let (half, r) = (2.1, 2.25);
+        let length = 4.0 * half + 2.0 * std::f64::consts::PI * r;
+        let n = (length / 0.5).round() as usize;
+        let lap: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let mut s = k as f64 * length / n as f64;
+                let arc = std::f64::consts::PI * r;
+                if s < 2.0 * half {
+                    return [-half + s, -r];
+                }
+                s -= 2.0 * half;
+                if s < arc {
+                    let a = -std::f64::consts::FRAC_PI_2 + s / r;
+                    return [half + r * a.cos(), r * a.sin()];
+                }
+                s -= arc;
+                if s < 2.0 * half {
+                    return [half - s, r];
+                }
+                s -= 2.0 * half;
+                let a = std::f64::consts::FRAC_PI_2 + s / r;
+                [-half + r * a.cos(), r * a.sin()]
+            })
+            .collect();
+        let mut path: Vec<[f64; 2]> = (0..laps).flat_map(|_| lap.iter().copied()).collect();
+        path.push(lap[0]);
+        let per_lap = (length * 10.0).round() as usize;
+        let fmt: Vec<String> = path.iter().map(|p| format!("[{:.4}, {:.4}]", p[0], p[1])).collect();
+        let toml = format!(
+            "name = \"loop\"\nscans = {}\n[lidar]\nnoise = \"realistic\"\nstep_deg = 1.0\n[sensor]\npath = [{}]\nspeed = 1.0\n\
+             [[walls]]\npoints = [[-5.5, -3.75], [5.5, -3.75], [5.5, 3.75], [-5.5, 3.75]]\nclosed = true\n\
+             [[boxes]]\ncenter = [0.0, 0.0]\nsize = [5.0, 1.2]\n[[boxes]]\ncenter = [-5.2, 0.5]\nsize = [0.5, 1.6]\n\
+             [[circles]]\ncenter = [3.0, 2.9]\nradius = 0.2\n[[circles]]\ncenter = [-2.0, -3.0]\nradius = 0.25\n\
+             [[boxes]]\ncenter = [4.6, -3.3]\nsize = [1.2, 0.5]\n",
+            laps * per_lap,
+            fmt.join(", ")
+        );
+        let spec = crate::sim::ScenarioSpec::from_toml(&toml, "loop.toml").expect("valid world");
+        (Simulator::new(spec, 2).expect("sim"), per_lap)
+    }
+
+    /// Keyframes, graph edges and loop closures at the end of each lap, and the largest
+    /// position error against the truth over each lap (after the final optimisation).
+    fn drive_laps(laps: usize, config: SlamConfig) -> (Vec<(usize, usize, usize)>, Vec<f64>, Slam) {
+        let (mut sim, per_lap) = loop_world(laps);
+        let mut slam = Slam::new(config).expect("valid");
+        let lim = limits(&sim);
+        let angles = sim.angles().to_vec();
+        let (mut counts, mut truth) = (Vec::new(), Vec::new());
+        while let Some(scan) = sim.next_scan() {
+            slam.update(&scan.ranges, &angles, lim, scan.stamp, None).expect("valid scan");
+            truth.push(scan.pose);
+            if truth.len() % per_lap == 0 {
+                counts.push((slam.keyframes(), slam.graph().edges().len(), slam.loop_closures()));
+            }
+        }
+        slam.finish().expect("solves");
+        let est: Vec<Pose2> = slam.trajectory().into_iter().map(|(_, p)| truth[0].compose(&p)).collect();
+        let errors = est.chunks(per_lap).zip(truth.chunks(per_lap)).map(|(e, t)| ate(e, t).0).collect();
+        (counts, errors, slam)
+    }
+
+    #[test]
+    fn driving_a_mapped_loop_again_adds_no_keyframes() {
+        let (counts, errors, slam) = drive_laps(3, SlamConfig::default());
+        eprintln!("reuse: (keyframes, edges, closures) at each lap's end {counts:?}, max error per lap {errors:?} m, {} scans reused a keyframe", slam.reused());
+        let first = counts[0].0;
+        // The second lap may add the few keyframes before its first closure; from then on the
+        // robot is in mapped space.
+        assert!(counts[1].0 - first <= first / 5, "{counts:?}");
+        assert_eq!(counts[2], counts[1], "the third lap added to the graph: {counts:?}");
+        assert!(slam.reused() >= 100, "{}", slam.reused());
+        assert!(errors.iter().all(|&e| e < 0.15), "{errors:?}");
+        // Without reuse every lap adds about as many keyframes as the first.
+        let (counts, errors, _) = drive_laps(3, SlamConfig { reuse_keyframes: false, ..SlamConfig::default() });
+        eprintln!("no reuse: {counts:?}, max error per lap {errors:?} m");
+        assert!(counts[2].0 - counts[1].0 > first / 2, "{counts:?}");
     }
 
     #[test]
