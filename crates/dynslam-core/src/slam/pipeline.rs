@@ -149,6 +149,9 @@ pub struct Slam {
     anchor: Option<usize>,
     /// Scans that took an existing keyframe as their reference instead of becoming one.
     reused: usize,
+    /// The keyframes of the maps the last keyframe's loop closures were matched in (taken by
+    /// the local map that follows them).
+    closed_with: Vec<usize>,
 }
 
 /// The Hessian of a match in the laser frame of its pose, per scan point (`n` of them) and with
@@ -278,6 +281,7 @@ impl Slam {
             index: GridIndex::new(INDEX_CELL),
             anchor: None,
             reused: 0,
+            closed_with: Vec::new(),
         })
     }
 
@@ -507,11 +511,16 @@ impl Slam {
     }
 
     /// The local map of the keyframes around keyframe `k`: the
-    /// [`SlamConfig::local_keyframes`] nearest within [`Slam::local_radius`], whatever pass
-    /// they came from (found through the index, not a pass over all keyframes).
-    fn submap_around(&self, k: usize) -> Option<Submap> {
+    /// [`SlamConfig::local_keyframes`] nearest within [`Slam::local_radius`] (found through the
+    /// index, not a pass over all keyframes), among `allowed` (sorted) if given: the keyframes
+    /// known to be in step with `k` (a pass near `k` that no match has tied to it may lie off
+    /// by its drift, and would blur the map).
+    fn submap_around(&self, k: usize, allowed: Option<&[usize]>) -> Option<Submap> {
         let poses = self.graph.poses();
         let mut near = self.index.within(poses.get(k)?.position(), self.local_radius());
+        if let Some(allowed) = allowed {
+            near.retain(|(i, _)| allowed.binary_search(i).is_ok());
+        }
         near.sort_by(|a, b| a.1.total_cmp(&b.1));
         near.truncate(self.config.local_keyframes);
         let mut members: Vec<usize> = near.into_iter().map(|(i, _)| i).collect();
@@ -537,7 +546,9 @@ impl Slam {
             _ => true,
         };
         if far {
-            if let Some(sub) = self.submap_around(j) {
+            // The scans since the last map were localised in mapped space: every pass around
+            // `j` is taken.
+            if let Some(sub) = self.submap_around(j, None) {
                 self.local = Some(sub);
             }
         }
@@ -702,12 +713,20 @@ impl Slam {
     /// Puts the new keyframe `k` into the local map, after an optimisation (`moved`) making
     /// the map follow the graph; rebuilds it from the last keyframes when it cannot follow, is
     /// full, or has no room. With [`SlamConfig::reuse_keyframes`], after a loop closure
-    /// (`moved`) the map is gathered around `k` from every pass nearby instead: the closure
-    /// has put the old keyframes in step with the new one, and matching against them is what
+    /// (`moved`) the map is gathered around `k` from the passes nearby that matches tied to it
+    /// instead: the closure has put the old keyframes in step with the new one, and matching against them is what
     /// lets the next scans reuse them.
     fn update_local_map(&mut self, k: usize, moved: bool) {
         if moved && self.config.reuse_keyframes {
-            if let Some(sub) = self.submap_around(k) {
+            // In step with `k`: the last keyframes, the map `k` was matched in, and the maps
+            // its loop closures were matched in.
+            let n = self.config.local_keyframes;
+            let mut allowed: Vec<usize> = (k.saturating_sub(n)..=k).collect();
+            allowed.extend(self.local.iter().flat_map(|s| s.members.iter().map(|(m, _)| *m)));
+            allowed.append(&mut self.closed_with);
+            allowed.sort_unstable();
+            allowed.dedup();
+            if let Some(sub) = self.submap_around(k, Some(&allowed)) {
                 self.local = Some(sub);
                 return;
             }
@@ -743,6 +762,7 @@ impl Slam {
         let block_size = c.loop_chain.max(1);
         let mut tried_blocks = Vec::new();
         let mut added = 0;
+        self.closed_with.clear();
         for cand in found {
             let j = cand.keyframe;
             // Maps of whole blocks of keyframes, so that the next keyframes, whose candidates
@@ -796,6 +816,7 @@ impl Slam {
             // an error: the scan has been taken in already.
             if self.graph.add_edge(Edge { from: j, to: k, measurement: z, information, robust: true }).is_ok() {
                 added += 1;
+                self.closed_with.extend_from_slice(&members);
             }
         }
         added

@@ -10,11 +10,14 @@ use std::collections::HashMap;
 
 use nalgebra::Point2;
 
+/// The entries of one cell: ids and the positions they were filed at.
+type Cell = Vec<(usize, Point2<f64>)>;
+
 /// Keyframe indices filed by position in square cells.
 #[derive(Debug, Clone)]
 pub struct GridIndex {
     cell: f64,
-    cells: HashMap<(i64, i64), Vec<(usize, Point2<f64>)>>,
+    cells: HashMap<(i64, i64), Cell>,
     len: usize,
 }
 
@@ -72,7 +75,7 @@ impl GridIndex {
         if radius.is_nan() || radius < 0.0 || self.cells.is_empty() {
             return out;
         }
-        let mut take = |entries: &Vec<(usize, Point2<f64>)>| {
+        let mut take = |entries: &Cell| {
             for &(id, p) in entries {
                 let d = (p - centre).norm();
                 if d <= radius {
