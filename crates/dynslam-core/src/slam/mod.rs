@@ -28,7 +28,8 @@
 //!    rejected for the prior, which is itself capped to those limits. Such scans are counted by
 //!    reason ([`Slam::warnings`]); loop closures are held to the same test.
 //!
-//! A scan becomes a keyframe when it is [`SlamConfig::keyframe_distance`] from the last one or
+//! A scan becomes a keyframe when it is [`SlamConfig::keyframe_distance`] from the keyframe it
+//! would be kept relative to (the last one, or one reused: see below) or
 //! has turned [`SlamConfig::keyframe_angle`]. Other scans are stored as poses relative to their
 //! keyframe, so that they move with it when the back end moves it. The local map takes each new
 //! keyframe in place (only the cells near its segments and their max-grid blocks are
@@ -36,6 +37,21 @@
 //! last [`SlamConfig::local_keyframes`]. Maps live in a frame of their own: when an
 //! optimisation moves their keyframes rigidly together, the frame follows and nothing is
 //! rebuilt.
+//!
+//! # Mapped space
+//! With [`SlamConfig::reuse_keyframes`] (the default) a robot that stays in mapped space adds
+//! nothing to the map: a scan due to become a keyframe whose trusted match was made against a
+//! local map holding a keyframe within [`SlamConfig::keyframe_distance`] and
+//! [`SlamConfig::keyframe_angle`] of it takes that keyframe as its reference instead, and the
+//! scans after it are kept relative to it. After a loop closure the local map is gathered
+//! around the new keyframe from the keyframes nearby that matches tied to it (its own pass and
+//! the closures' maps); as the robot moves on through mapped space, around the reused
+//! keyframe from every pass within [`SlamConfig::local_keyframes`] × keyframe distance / 2,
+//! once it is three quarters of that from where the map was gathered. The keyframes near a
+//! pose are found through a grid hash of their positions ([`spatial`]), for reuse, these maps
+//! and loop-closure candidates alike; a keyframe made after a reused one is tied to it in the
+//! graph. On a 25 m loop driven for an hour (`benches/soak.py`) the keyframes, graph and loop
+//! closures stop growing after the first lap.
 //!
 //! # Back end
 //! Keyframes are the nodes of an SE(2) pose graph ([`pose_graph`]); each is tied to the one
