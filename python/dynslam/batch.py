@@ -44,7 +44,7 @@ from dynslam.config_io import read_text
 from dynslam.datasets import log_name
 from dynslam.errors import DynslamError
 
-__all__ = ["COMMANDS", "Task", "load_spec", "run_task", "run_batch", "write_table"]
+__all__ = ["COMMANDS", "Task", "detector_config", "load_spec", "log_tasks", "run_task", "run_batch", "write_table"]
 
 #: What a task can run: the single commands whose figures the rows hold.
 COMMANDS = ("detect", "slam", "navigate", "explore")
@@ -140,6 +140,12 @@ def _log_inputs(entries: list[dict[str, Any]], path: Path) -> Iterator[tuple[str
                 yield command, log, own, reference
 
 
+def log_tasks(entries: list[dict[str, Any]], path: Path) -> list[Task]:
+    """The tasks of ``[[logs]]`` entries of the spec at ``path``, without a grid (dynslam tune
+    reads its logs so); errors name the file and the entry."""
+    return [Task(c, name, own, ref) for c, name, own, ref in _log_inputs(entries, path)]
+
+
 def _scenario_inputs(entries: list[dict[str, Any]], path: Path) -> Iterator[tuple[str, str, dict[str, Any], None]]:
     for n, entry in enumerate(entries):
         where = f"{path}: scenarios[{n}]"
@@ -201,6 +207,12 @@ def _row_head(task: Task) -> dict[str, Any]:
 
 def _cell(value: Any) -> Any:
     return json.dumps(value) if isinstance(value, list | dict) else value
+
+
+def detector_config(params: dict[str, Any], source: str) -> Any:
+    """The :class:`~dynslam.detection.DetectorConfig` of the ``detector.*`` keys of ``params``
+    (``detector.tracking.gate`` sets ``[tracking] gate``); errors name ``source``."""
+    return _detector_config(params, source)
 
 
 def _detector_config(params: dict[str, Any], source: str) -> Any:

@@ -20,7 +20,8 @@ EXIT_STATUS = """\
 exit status:
   0    done
   1    done, but the result is below its own bar (eval-slam: no relation matched;
-       navigate: the goal was not reached; batch: a task failed, its row says why)
+       navigate: the goal was not reached; batch: a task failed, its row says why;
+       tune: no trial was feasible, no detector config written)
   2    usage error (a wrong option or value: "dynslam: usage error: ...") or data error
        (a file that cannot be read or written, a malformed log: "dynslam: error: ...")
   130  interrupted (Ctrl-C)
@@ -742,6 +743,60 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from dynslam.batch import write_table
+    from dynslam.outputs import check_outputs
+    from dynslam.tune import Trial, best_trial, load_tune_spec, run_tune, table_rows, write_detector_toml
+
+    spec = load_tune_spec(args.spec)
+    base = args.out.with_suffix("") if args.out.suffix in (".csv", ".parquet") else args.out
+    best_path = args.best or base.with_name(base.name + ".detector.toml")
+    check_outputs([base.with_suffix(".csv"), base.with_suffix(".parquet"), best_path], spec.inputs())
+    bar = tqdm(total=spec.trials(), desc=f"tune {args.spec.name}", unit="trial", disable=args.quiet or None)
+    seen: list[Trial] = []
+
+    def done(trial: Trial) -> None:
+        seen.append(trial)
+        bar.update(1)
+        if trial.status == "error":
+            bar.write(f"dynslam: warning: trial {trial.params}: {trial.error}")
+        leader = best_trial(seen)
+        if leader is not None:
+            bar.set_postfix_str(f"best feasible {spec.maximise} {leader.figures['score']:.4f}")
+
+    try:
+        trials = run_tune(spec, serial=args.serial, address=args.address, num_cpus=args.num_cpus, on_trial=done)
+    finally:
+        bar.close()
+    files = write_table(table_rows(trials), base)
+    best = best_trial(trials)
+    if best is not None:
+        figures = best.figures
+        comment = (
+            f"dynslam tune detector {args.spec}: trial {best.number} of {len(trials)}, the feasible one of\n"
+            f"highest mean {spec.maximise} over the logs with truth: {figures['score']:.6g}"
+            + (f" (at most {spec.max_objects_per_100_scans:g} objects per 100 scans on the people-free logs)"
+               if spec.max_objects_per_100_scans is not None else "")
+            + ".\nThe parameters not named here are at their defaults."
+        )
+        files.append(write_detector_toml(best_path, best.params, comment))
+    else:
+        print("dynslam: warning: no trial was feasible; no detector config written", file=sys.stderr)
+    count = lambda status: sum(t.status == status for t in trials)  # noqa: E731
+    print(json.dumps({
+        "trials": len(trials), "complete": count("complete"), "stopped": count("stopped"), "failed": count("error"),
+        "feasible": sum(bool(t.figures.get("feasible")) and t.status == "complete" for t in trials),
+        "best": None if best is None else {
+            "trial": best.number, "params": best.params,
+            **{k: best.figures[k] for k in ("objective", "score", "excess")},
+        },
+        "files": [str(f) for f in files],
+    }))
+    return 0 if best is not None else 1
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     args.name = "demo"
     return _closed_loop(args, "explore", None)
@@ -1038,6 +1093,17 @@ The last line printed is a JSON summary with the messages per topic.""",
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_batch)
+
+    p = sub.add_parser("tune", help="search the detector's parameters over many logs with Ray Tune; the best detector.toml and a trials table")
+    p.add_argument("target", choices=("detector",), help="what to tune")
+    p.add_argument("spec", type=Path, help="tune spec (TOML): [[logs]], [objective], [search], [space]; see examples/tune.toml")
+    p.add_argument("--out", type=Path, default=Path("tune"), help="trials table path; .csv and .parquet are written")
+    p.add_argument("--best", type=Path, default=None, help="the best trial's detector config (default: OUT.detector.toml)")
+    p.add_argument("--serial", action="store_true", help="run the trials one by one in this process (no Ray, no early stopping)")
+    p.add_argument("--address", default=None, help="a Ray cluster's address (default: $RAY_ADDRESS, else a local Ray)")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser(
         "demo",
