@@ -11,6 +11,11 @@ against the shortest path in the static map, stops and re-plans, and for explora
 the reachable free space mapped. ``--people`` runs the same seeds with people and carts that give
 way to the robot (``yielding``, after their reaction time) and with people who walk their schedule
 through it (``oblivious``, the worst case); the table has a row for each.
+
+The runs are ``dynslam batch`` tasks (:func:`dynslam.batch.run_batch`, ``navigate`` and
+``explore`` tasks): with ``--jobs N`` above 1 on a local Ray of N CPUs (the ``dynslam[scale]``
+extra), else one after the other in this process. A run that fails twice is reported and the
+others are tabled.
 """
 
 from __future__ import annotations
@@ -19,21 +24,25 @@ import argparse
 import json
 import statistics
 import sys
-import time
-from multiprocessing import Pool
+from dataclasses import fields
 from pathlib import Path
 
-from dynslam.closed_loop import ClosedLoopConfig, run
+from dynslam.batch import Task, run_batch
+from dynslam.closed_loop import RunMetrics
 
 
-def _one(job: tuple[str, str, str, int, tuple[float, float], float]) -> dict:
-    scenario, people, mode, seed, goal, max_time = job
-    t0 = time.perf_counter()
-    config = ClosedLoopConfig(scenario=scenario, seed=seed, mode=mode, people=people,  # type: ignore[arg-type]
-                              goal=goal if mode == "goal" else None, max_time=max_time)
-    m = run(config).metrics.to_dict()
-    m["wall_s"] = time.perf_counter() - t0
-    return m
+def _task(scenario: str, people: str, mode: str, seed: int, goal: tuple[float, ...], max_time: float) -> Task:
+    """The batch task of one run: navigate (mode goal) or explore."""
+    params: dict = {"seed": seed, "max_time": max_time, "people": people}
+    if mode == "goal":
+        params["goal"] = list(goal)
+    return Task("navigate" if mode == "goal" else "explore", scenario, params)
+
+
+def _metrics(row: dict) -> dict:
+    """A batch row as the run's metrics: RunMetrics.to_dict() (its fields, in order) and wall_s."""
+    given = {"scenario": row["input"], "mode": "goal" if row["command"] == "navigate" else "explore"}
+    return {**{f.name: given.get(f.name, row.get(f.name)) for f in fields(RunMetrics)}, "wall_s": row["wall_s"]}
 
 
 def main() -> int:
@@ -45,17 +54,31 @@ def main() -> int:
     parser.add_argument("--goal", default="8,-6")
     parser.add_argument("--max-time", type=float, default=240.0)
     parser.add_argument("--people", default="yielding", help="comma-separated: yielding, oblivious")
-    parser.add_argument("--jobs", type=int, default=1, help="runs at once (processes); wall s is per run")
+    parser.add_argument("--jobs", type=int, default=1, help="runs at once (CPUs of a local Ray; 1: one after the other in this process); wall s is per run")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     goal = tuple(float(v) for v in args.goal.split(","))
     peoples, modes = args.people.split(","), args.modes.split(",")
-    jobs = [(args.scenario, people, mode, seed, goal, args.max_time)
-            for people in peoples for mode in modes for seed in range(args.first_seed, args.first_seed + args.runs)]
-    rows = []
+    tasks = [_task(args.scenario, people, mode, seed, goal, args.max_time)
+             for people in peoples for mode in modes for seed in range(args.first_seed, args.first_seed + args.runs)]
+    failed = []
+    # Runs end in any order on Ray; their lines are printed in run order, as they were.
+    ended: dict[tuple, dict] = {}
+    order = iter([(t.command, t.params["seed"], t.params["people"]) for t in tasks])
+    upcoming = [next(order, None)]
 
-    def report(m: dict) -> None:
-        rows.append(m)
+    def ended_one(row: dict) -> None:
+        ended[(row["command"], row["seed"], row["people"])] = row
+        while upcoming[0] is not None and upcoming[0] in ended:
+            report(ended.pop(upcoming[0]))
+            upcoming[0] = next(order, None)
+
+    def report(row: dict) -> None:
+        if row["error"] is not None:
+            failed.append(row)
+            print(f"{row['people']} {row['command']} seed {row['seed']}: failed: {row['error']}", file=sys.stderr, flush=True)
+            return
+        m = _metrics(row)
         mode, seed = m["mode"], m["seed"]
         extra = (f"reached {m['goal_reached']} in {m['time_to_goal_s']} s, path x{m['path_ratio']:.2f}"
                  if mode == "goal" and m["path_ratio"] else f"coverage {m['coverage']}, complete {m['exploration_complete']}")
@@ -64,13 +87,8 @@ def main() -> int:
               f"{m['time_s']:.1f} s simulated in {m['wall_s']:.1f} s, {m['ms_per_cycle']:.1f} ms/cycle",
               file=sys.stderr, flush=True)
 
-    if args.jobs > 1:
-        with Pool(args.jobs) as pool:
-            for m in pool.imap(_one, jobs):
-                report(m)
-    else:
-        for job in jobs:
-            report(_one(job))
+    done = run_batch(tasks, serial=args.jobs <= 1, num_cpus=args.jobs, on_row=ended_one)
+    rows = [_metrics(row) for row in done if row["error"] is None]
     print("| people | mode | runs | collisions (at rest) | runs with a collision | min gap (m) | goal reached | coverage min / mean | "
           "complete | sim time mean (s) | path / shortest mean (max) | stops mean | re-plans mean | ms/cycle mean (p95 max) | wall s mean |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -99,7 +117,7 @@ def main() -> int:
               f"{statistics.mean(r['wall_s'] for r in rs):.1f} |")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
