@@ -190,3 +190,14 @@ def test_ray_tune_best_is_the_best_feasible_and_rows_equal_run_task(logs: Path, 
         for base, row in zip(spec.tasks, trial.rows):
             single = run_task(Task("detect", base.input, {**base.params, **trial.params}, base.reference))
             assert _exact(row) == _exact(single)
+
+
+def test_a_failing_log_makes_its_trial_an_error_row_never_the_best(logs: Path) -> None:
+    (logs / "junk.clf").write_bytes(b"\x00\x01 not a log \xff\n" * 10)
+    spec = logs / "junk.toml"
+    spec.write_text(SPEC.replace('path = "wall-walker/wall-walker.clf"', 'path = "junk.clf"\ntruth = "x.json"')
+                    .replace('truth = "{dir}/{stem}.truth.json"\n', "", 1))
+    trials = run_tune(load_tune_spec(spec), serial=True)
+    assert all(t.status == "error" and "junk.clf" in (t.error or "") for t in trials) and best_trial(trials) is None
+    table = table_rows(trials)
+    assert len(table) == 8 and sum(1 for r in table if r["error"]) == 4  # the good log's rows stay

@@ -334,7 +334,7 @@ def _serial(spec: TuneSpec, on_trial: Callable[[Trial], None] | None) -> list[Tr
             for base in spec.tasks:
                 trial.rows.append(run_task(_task(base, params)))
         except Exception as error:
-            trial.status, trial.error = "error", f"{type(error).__name__}: {error}"
+            trial.status, trial.error = "error", _reason(error)
         trial.figures = score(spec, trial.rows)
         trials.append(trial)
         if on_trial is not None:
@@ -499,7 +499,7 @@ def _reason(error: BaseException) -> str:
 def table_rows(trials: list[Trial]) -> list[dict[str, Any]]:
     """The trials table: one row per log a trial ran (the batch row of that log), headed by the
     trial's number, status, objective, score, excess, feasibility and whether it is the best; a
-    trial that failed before its first log has one row with its error."""
+    trial that failed has one more row, with its parameters and its error."""
     best = best_trial(trials)
     rows = []
     for trial in trials:
@@ -508,8 +508,8 @@ def table_rows(trials: list[Trial]) -> list[dict[str, Any]]:
             **{k: trial.figures.get(k) for k in ("objective", "score", "excess", "feasible", "logs_done")},
             "best": trial is best,
         }
-        for row in trial.rows or [{**{k: _cell(v) for k, v in trial.params.items()}, "error": trial.error}]:
-            rows.append({**head, **row, "error": row.get("error") or trial.error})
+        failed = [{**{k: _cell(v) for k, v in trial.params.items()}, "error": trial.error}] if trial.error else []
+        rows += [{**head, **row} for row in [*trial.rows, *failed]]
     return rows
 
 
@@ -522,7 +522,7 @@ def write_detector_toml(path: str | Path, params: dict[str, Any], comment: str =
     other parameters at their defaults; ``comment`` lines head the file."""
     from dynslam.outputs import write_text
 
-    config = detector_config(params, str(path))  # the values checked as detect will
+    detector_config(params, str(path))  # the values checked as detect will check them
     top: dict[str, Any] = {}
     tables: dict[str, dict[str, Any]] = {}
     for key, value in sorted(params.items()):
@@ -534,7 +534,6 @@ def write_detector_toml(path: str | Path, params: dict[str, Any], comment: str =
     lines += [f"{k} = {_toml_value(v)}" for k, v in top.items()]
     for table, values in tables.items():
         lines += ["", f"[{table}]", *(f"{k} = {_toml_value(v)}" for k, v in values.items())]
-    del config
     return write_text(path, "\n".join(lines) + "\n")
 
 
