@@ -157,6 +157,25 @@ def test_optuna_when_missing_is_a_clear_error(logs: Path, monkeypatch) -> None:
     assert "optuna.toml" in str(error.value)
 
 
+def test_a_failing_log_makes_its_trial_an_error_row_never_the_best(logs: Path) -> None:
+    (logs / "junk.clf").write_bytes(b"\x00\x01 not a log \xff\n" * 10)
+    spec = logs / "junk.toml"
+    spec.write_text(SPEC.replace('path = "wall-walker/wall-walker.clf"', 'path = "junk.clf"\ntruth = "x.json"')
+                    .replace('truth = "{dir}/{stem}.truth.json"\n', "", 1))
+    trials = run_tune(load_tune_spec(spec), serial=True)
+    assert all(t.status == "error" and "junk.clf" in (t.error or "") for t in trials) and best_trial(trials) is None
+    table = table_rows(trials)
+    assert len(table) == 8 and sum(1 for r in table if r["error"]) == 4  # the good log's rows stay
+
+
+def test_without_ray_the_error_says_how_to_install_it(logs: Path, monkeypatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    with pytest.raises(DynslamError, match=r"pip install 'dynslam\[scale\]' \(or run with --serial\)"):
+        run_tune(load_tune_spec(logs / "spec.toml"))
+
+
 # --------------------------------------------------------------------------------------------
 # On Ray Tune
 
@@ -174,11 +193,10 @@ def test_ray_tune_best_is_the_best_feasible_and_rows_equal_run_task(logs: Path, 
     spec = load_tune_spec(logs / "spec.toml")
     trials = run_tune(spec)
     assert len(trials) == 4 and all(t.status in ("complete", "stopped") for t in trials)
-    # ASHA: after the people-free log (the first), a min_travel 0 trial (excess 8.75) that
-    # reports once the rung holds a min_travel 0.3 one (excess 0) is below the rung's best half.
+    # Trials run two at a time: which ASHA cuts depends on the order they report in, but only
+    # a min_travel 0 trial (excess 8.75 after the people-free log) can be below the rung's best.
     stopped = [t for t in trials if t.status == "stopped"]
-    assert stopped and all(len(t.rows) == 1 and t.params["detector.min_travel"] == 0.0 for t in stopped)
-    assert not any(t.figures["feasible"] for t in stopped)
+    assert all(len(t.rows) == 1 and t.params["detector.min_travel"] == 0.0 for t in stopped)
     best = best_trial(trials)
     assert best is not None and best.figures["feasible"] and best.params["detector.min_travel"] == 0.3
     complete = [t for t in trials if t.status == "complete"]
@@ -192,12 +210,13 @@ def test_ray_tune_best_is_the_best_feasible_and_rows_equal_run_task(logs: Path, 
             assert _exact(row) == _exact(single)
 
 
-def test_a_failing_log_makes_its_trial_an_error_row_never_the_best(logs: Path) -> None:
-    (logs / "junk.clf").write_bytes(b"\x00\x01 not a log \xff\n" * 10)
-    spec = logs / "junk.toml"
-    spec.write_text(SPEC.replace('path = "wall-walker/wall-walker.clf"', 'path = "junk.clf"\ntruth = "x.json"')
-                    .replace('truth = "{dir}/{stem}.truth.json"\n', "", 1))
-    trials = run_tune(load_tune_spec(spec), serial=True)
-    assert all(t.status == "error" and "junk.clf" in (t.error or "") for t in trials) and best_trial(trials) is None
-    table = table_rows(trials)
-    assert len(table) == 8 and sum(1 for r in table if r["error"]) == 4  # the good log's rows stay
+def test_asha_cuts_a_trial_already_worse(logs: Path, local_ray) -> None:
+    # One trial at a time, in grid order (min_travel varies fastest): after the first log the
+    # rung holds -8.75 (min_travel 0) and 0 (min_travel 0.3), so the third trial (min_travel 0,
+    # -8.75) is below the rung's best half and is cut; the fourth (0) is not.
+    spec = logs / "asha.toml"
+    spec.write_text(SPEC.replace('method = "grid"', 'method = "grid"\nmax_concurrent = 1'))
+    trials = run_tune(load_tune_spec(spec))
+    assert [t.status for t in trials] == ["complete", "complete", "stopped", "complete"]
+    assert trials[2].params == {"detector.min_travel": 0.0, "detector.noise_sigmas": 5.0}
+    assert len(trials[2].rows) == 1 and best_trial(trials) is trials[1]

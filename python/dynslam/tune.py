@@ -24,6 +24,7 @@ A spec (TOML) names the logs, the objective, the search and its space::
     early_stopping = true                     # ASHA over the logs, in spec order
     grace = 1                                 # logs a trial runs before it can be cut
     reduction_factor = 2                      # ASHA keeps the best 1/reduction_factor per rung
+    max_concurrent = 4                        # trials at once (default: as many as CPUs)
 
     [space]                                   # detector.* keys, as in dynslam batch's grid
     "detector.min_travel" = [0.0, 0.2, 0.5]   # a list: grid values (random/optuna: a choice)
@@ -45,7 +46,8 @@ the long logs. A cut trial is ``stopped`` in the table, never the best.
 
 Each log of a trial is one :func:`dynslam.batch.run_task`: its figures are those of ``dynslam
 detect`` (and ``dynslam eval``) with the same parameters. ``serial=True`` runs a grid or random
-search in this process without Ray and without early stopping.
+search in this process without Ray and without early stopping (a grid gives Ray's trials; a
+random search draws its own samples from the same seed, not Tune's).
 """
 
 from __future__ import annotations
@@ -99,6 +101,7 @@ class TuneSpec:
     early_stopping: bool = True
     grace: int = 1
     reduction_factor: float = 2.0
+    max_concurrent: int | None = None
 
     def trials(self) -> int:
         """How many trials the search runs."""
@@ -179,7 +182,8 @@ def load_tune_spec(path: str | Path) -> TuneSpec:
         raise DynslamError(f"{path}: objective.max_objects_per_100_scans: no log is people_free")
 
     search = spec.get("search", {})
-    _only(search, {"method", "samples", "seed", "early_stopping", "grace", "reduction_factor"}, f"{path}: search")
+    _only(search, {"method", "samples", "seed", "early_stopping", "grace", "reduction_factor", "max_concurrent"},
+          f"{path}: search")
     method = search.get("method", "grid")
     if method not in METHODS:
         raise DynslamError(f"{path}: search.method = {method!r}: expected one of {', '.join(METHODS)}")
@@ -190,7 +194,8 @@ def load_tune_spec(path: str | Path) -> TuneSpec:
         )
     samples = search.get("samples", 1 if method == "grid" else 10)
     grace = search.get("grace", 1)
-    for key, value in (("samples", samples), ("grace", grace)):
+    concurrent = search.get("max_concurrent")
+    for key, value in (("samples", samples), ("grace", grace), ("max_concurrent", concurrent or 1)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise DynslamError(f"{path}: search.{key}: expected an integer >= 1")
     seed = search.get("seed", 0)
@@ -205,7 +210,7 @@ def load_tune_spec(path: str | Path) -> TuneSpec:
 
     space = _space(spec.get("space", {}), path, method)
     return TuneSpec(path, tasks, people_free, space, maximise, None if limit is None else float(limit),
-                    float(penalty), method, samples, seed, early, grace, float(factor))
+                    float(penalty), method, samples, seed, early, grace, float(factor), concurrent)
 
 
 def _space(table: Any, path: Path, method: str) -> dict[str, tuple[str, list[Any]]]:
@@ -425,7 +430,7 @@ def _on_ray(spec: TuneSpec, address: str | None, num_cpus: int | None,
                 param_space=_param_space(spec, tune),
                 tune_config=tune.TuneConfig(
                     search_alg=search_alg, scheduler=scheduler, num_samples=spec.samples,
-                    metric="objective", mode="max",
+                    metric="objective", mode="max", max_concurrent_trials=spec.max_concurrent,
                     # A trial's actor runs the next trial: dynslam and the core are imported once.
                     reuse_actors=True,
                 ),
