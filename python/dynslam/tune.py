@@ -402,8 +402,11 @@ def _on_ray(spec: TuneSpec, address: str | None, num_cpus: int | None,
         from ray.tune.search.optuna import OptunaSearch
 
         search_alg: Any = OptunaSearch(seed=spec.seed)
+        concurrent = spec.max_concurrent  # Tune wraps a Searcher in its ConcurrencyLimiter
     else:
-        search_alg = BasicVariantGenerator(random_state=spec.seed)
+        # The generator limits its own trials at once (Tune ignores max_concurrent_trials for it).
+        search_alg = BasicVariantGenerator(random_state=spec.seed, max_concurrent=spec.max_concurrent or 0)
+        concurrent = None
     scheduler: Any = FIFOScheduler()
     if spec.early_stopping and len(spec.tasks) > 1:
         scheduler = ASHAScheduler(
@@ -430,7 +433,7 @@ def _on_ray(spec: TuneSpec, address: str | None, num_cpus: int | None,
                 param_space=_param_space(spec, tune),
                 tune_config=tune.TuneConfig(
                     search_alg=search_alg, scheduler=scheduler, num_samples=spec.samples,
-                    metric="objective", mode="max", max_concurrent_trials=spec.max_concurrent,
+                    metric="objective", mode="max", max_concurrent_trials=concurrent,
                     # A trial's actor runs the next trial: dynslam and the core are imported once.
                     reuse_actors=True,
                 ),
