@@ -15,7 +15,8 @@ EXIT_STATUS = """\
 exit status:
   0    done
   1    done, but the result is below its own bar (eval-slam: no relation matched;
-       navigate: the goal was not reached; batch: a task failed, its row says why)
+       navigate: the goal was not reached; batch: a task failed, its row says why;
+       tune: no trial was feasible, no detector config written)
   2    usage error (a wrong option or value: "dynslam: usage error: ...") or data error
        (a file that cannot be read or written, a malformed log: "dynslam: error: ...")
   130  interrupted (Ctrl-C)

@@ -1,5 +1,5 @@
-"""The commands that run the autonomy in the simulator or over many inputs: ``batch``, ``demo``
-and ``navigate``."""
+"""The commands that run the autonomy in the simulator or over many inputs: ``batch``, ``tune``,
+``demo`` and ``navigate``."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ __all__ = ["add_commands"]
 
 
 def add_commands(sub: Commands) -> None:
-    """``batch``, ``demo`` and ``navigate``."""
+    """``batch``, ``tune``, ``demo`` and ``navigate``."""
     p = sub.add_parser("batch", help="run many logs, scenarios and parameter settings as Ray tasks, into one table")
     p.add_argument("spec", type=Path, help="batch spec (TOML): [[logs]], [[scenarios]], [grid]; see examples/batch.toml")
     p.add_argument("--out", type=Path, default=Path("batch"), help="table path; .csv and .parquet are written")
@@ -23,6 +23,17 @@ def add_commands(sub: Commands) -> None:
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_batch)
+
+    p = sub.add_parser("tune", help="search the detector's parameters over many logs with Ray Tune; the best detector.toml and a trials table")
+    p.add_argument("target", choices=("detector",), help="what to tune")
+    p.add_argument("spec", type=Path, help="tune spec (TOML): [[logs]], [objective], [search], [space]; see examples/tune.toml")
+    p.add_argument("--out", type=Path, default=Path("tune"), help="trials table path; .csv and .parquet are written")
+    p.add_argument("--best", type=Path, default=None, help="the best trial's detector config (default: OUT.detector.toml)")
+    p.add_argument("--serial", action="store_true", help="run the trials one by one in this process (no Ray, no early stopping)")
+    p.add_argument("--address", default=None, help="a Ray cluster's address (default: $RAY_ADDRESS, else a local Ray)")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser(
         "demo",
@@ -124,6 +135,65 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     print(json.dumps({"tasks": len(rows), "failed": failed, "files": [str(f) for f in files]}))
     # Every row is in the table either way; a failed task is a result below the batch's bar.
     return 1 if failed else 0
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    import sys
+
+    from tqdm import tqdm
+
+    from dynslam.cli.batch import write_table
+    from dynslam.cli.tune import Trial, best_trial, load_tune_spec, run_tune, table_rows, write_detector_toml
+    from dynslam.io.outputs import check_outputs
+
+    spec = load_tune_spec(args.spec)
+    base = args.out.with_suffix("") if args.out.suffix in (".csv", ".parquet") else args.out
+    best_path = args.best or base.with_name(base.name + ".detector.toml")
+    check_outputs([base.with_suffix(".csv"), base.with_suffix(".parquet"), best_path], spec.inputs())
+    bar = tqdm(total=spec.trials(), desc=f"tune {args.spec.name}", unit="trial", disable=args.quiet or None)
+    seen: list[Trial] = []
+
+    def done(trial: Trial) -> None:
+        seen.append(trial)
+        bar.update(1)
+        if trial.status == "error":
+            bar.write(f"dynslam: warning: trial {trial.params}: {trial.error}")
+        leader = best_trial(seen)
+        if leader is not None:
+            bar.set_postfix_str(f"best feasible {spec.maximise} {leader.figures['score']:.4f}")
+
+    try:
+        trials = run_tune(spec, serial=args.serial, address=args.address, num_cpus=args.num_cpus, on_trial=done)
+    finally:
+        bar.close()
+    files = write_table(table_rows(trials), base)
+    best = best_trial(trials)
+    if best is not None:
+        figures = best.figures
+        comment = (
+            f"dynslam tune detector {args.spec}: trial {best.number} of {len(trials)}, the feasible one of\n"
+            f"highest mean {spec.maximise} over the logs with truth: {figures['score']:.6g}"
+            + (f" (at most {spec.max_objects_per_100_scans:g} objects per 100 scans on the people-free logs)"
+               if spec.max_objects_per_100_scans is not None else "")
+            + ".\nThe parameters not named here are at their defaults."
+        )
+        files.append(write_detector_toml(best_path, best.params, comment))
+    else:
+        print("dynslam: warning: no trial was feasible; no detector config written", file=sys.stderr)
+
+    def count(status: str) -> int:
+        return sum(t.status == status for t in trials)
+
+    print(json.dumps({
+        "trials": len(trials), "complete": count("complete"), "stopped": count("stopped"), "failed": count("error"),
+        "feasible": sum(bool(t.figures.get("feasible")) and t.status == "complete" for t in trials),
+        "best": None if best is None else {
+            "trial": best.number, "params": best.params,
+            **{k: best.figures[k] for k in ("objective", "score", "excess")},
+        },
+        "files": [str(f) for f in files],
+    }))
+    return 0 if best is not None else 1
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
