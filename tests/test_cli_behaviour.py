@@ -211,3 +211,16 @@ def test_a_broken_pipe_elsewhere_is_an_error(monkeypatch: pytest.MonkeyPatch, ca
     monkeypatch.setattr("dynslam.cli.logs._cmd_sim", socket_broke)
     assert main(["sim", "--list"]) == 2
     assert capsys.readouterr().err == "dynslam: error: Broken pipe\n"
+
+
+def test_live_summary_file_is_checked_before_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`live --summary FILE` (not --json, which elsewhere switches the output format) fails
+    before it connects to anything when the file cannot be written."""
+    folder = tmp_path / "taken"
+    folder.mkdir()
+    status = main(["live", "--lidar", "127.0.0.1:1", "--radio", "lorasim://nowhere", "--goal", "1,1", "--summary", str(folder)])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert str(folder) in err and "folder" in err and "lidar" not in err.lower()
+    with pytest.raises(SystemExit):
+        main(["live", "--lidar", "127.0.0.1:1", "--radio", "lorasim://nowhere", "--goal", "1,1", "--json", str(tmp_path / "s.json")])

@@ -121,15 +121,18 @@ def _live_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd", help="record to this rerun file")
     parser.add_argument("--spawn", action="store_true", help="open the rerun viewer (live)")
     parser.add_argument("--status-interval", type=float, default=5.0, help="seconds between status lines when not on a terminal")
-    parser.add_argument("--json", type=Path, default=None, help="write the summary as JSON here")
+    # Not --json: elsewhere that switches what a command prints.
+    parser.add_argument("--summary", type=Path, default=None, metavar="FILE.json", help="write the run's summary as JSON to this file")
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
     """``dynslam live``: 0 when the run ended as asked (goal reached, explored, interrupted),
     1 when the lidar was lost or the loop failed, 2 when the final stop was not acknowledged."""
+    from dynslam.io.outputs import check_outputs, write_text
     from dynslam.live import LiveConfig, run_live
 
-
+    # Before the robot moves: a run must not end in a file it cannot write.
+    check_outputs([args.summary])
     host, port = _host_port(args.lidar)
     goal = None if args.goal is None else _floats(args.goal, 2, "--goal")
     start = _floats(args.start, 3, "--start")
@@ -153,8 +156,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
         status_interval=args.status_interval,
     )
     summary = run_live(config)
-    if args.json is not None:
-        args.json.write_text(json.dumps(summary.to_dict(), indent=2, default=float), encoding="utf-8")
+    if args.summary is not None:
+        write_text(args.summary, json.dumps(summary.to_dict(), indent=2, default=float))
     if summary.reason in ("lidar", "error"):
         return 1
     if not summary.stop_acked:
