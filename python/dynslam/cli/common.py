@@ -1,14 +1,15 @@
-"""What every command group of the command line shares: the exit statuses, the usage error and
-the way a command is added."""
+"""What every command group of the command line shares: the exit statuses, the usage error,
+the way a command is added and the progress bar of a log."""
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 from dynslam.errors import DynslamError
 
-__all__ = ["EXIT_STATUS", "Commands", "HelpFormatter", "UsageError"]
+__all__ = ["EXIT_STATUS", "Commands", "HelpFormatter", "UsageError", "log_progress"]
 
 #: The exit statuses of every command, as ``--help`` lists them.
 EXIT_STATUS = """\
@@ -58,3 +59,20 @@ class Commands:
             name, epilog=EXIT_STATUS, formatter_class=HelpFormatter, **kwargs
         )
         return parser
+
+
+def log_progress(scans: Iterable[Any], dataset: Any, desc: str, quiet: bool) -> Iterator[Any]:
+    """``scans`` (read from ``dataset``) with a progress bar in bytes of the log on disk, so that
+    it has a total and an ETA before the scans are counted; the scans read so far are shown
+    beside it."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=dataset.size_bytes, desc=desc, unit="B", unit_scale=True, unit_divisor=1024, disable=quiet or None)
+    try:
+        for count, scan in enumerate(scans, start=1):
+            bar.update(max(dataset.bytes_read - bar.n, 0))
+            bar.set_postfix_str(f"{count} scans", refresh=False)
+            yield scan
+        bar.update(max(bar.total - bar.n, 0))
+    finally:
+        bar.close()

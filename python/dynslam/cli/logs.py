@@ -11,7 +11,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from dynslam.cli.common import Commands, UsageError
+from dynslam.cli.common import Commands, UsageError, log_progress
 from dynslam.errors import DynslamError
 
 __all__ = ["add_commands"]
@@ -264,7 +264,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 def _cmd_detect(args: argparse.Namespace) -> int:
     import numpy as np
-    from tqdm import tqdm
 
     from dynslam.eval.detections import write_detections
     from dynslam.io.datasets import open_dataset
@@ -333,7 +332,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         if scan is not None:  # None: the objects still waiting after the last scan
             used.append((float(scan.stamp), np.asarray(scan.pose, dtype=np.float64)))
 
-    progress = tqdm(scans(), desc=f"detect {dataset.name}", unit="scan", disable=args.quiet or None)
+    progress = log_progress(scans(), dataset, f"detect {dataset.name}", args.quiet)
     run = detect_log(progress, config, on_objects=collect)
     if run.scans == 0:
         raise _no_scans(args.log, dataset.stats)
@@ -371,7 +370,6 @@ def _cmd_export(args: argparse.Namespace) -> int:
     import time
 
     import numpy as np
-    from tqdm import tqdm
 
     from dynslam.cli import export
     from dynslam.io.datasets import open_dataset
@@ -411,7 +409,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
             stamps, rows = read_poses(poses_file)
             table = {float(s): p for s, p in zip(stamps, rows)}
         mode = "table" if table is not None else args.poses
-        progress = tqdm(dataset, desc=f"export {dataset.name}", unit="scan", disable=args.quiet or None)
+        progress = log_progress(dataset, dataset, f"export {dataset.name}", args.quiet)
         scans = list(export.posed_scans(progress, mode, table, str(poses_file)))
         stats = dataset.stats
         if not scans:
@@ -468,7 +466,6 @@ def _slam_log(
     import time
 
     import numpy as np
-    from tqdm import tqdm
 
     from dynslam.io.datasets import open_dataset
     from dynslam.perception.slam import Slam
@@ -480,7 +477,7 @@ def _slam_log(
     first_stamp = last = None
     first_pose = None
     t0 = time.perf_counter()
-    progress = tqdm(dataset, desc=f"{desc} {dataset.name}", unit="scan", disable=quiet or None)
+    progress = log_progress(dataset, dataset, f"{desc} {dataset.name}", quiet)
     for scan in progress:
         try:
             slam.update(scan)

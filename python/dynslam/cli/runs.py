@@ -87,6 +87,9 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
     try:
         result = run(config, on_cycle=viz.log_cycle, progress=progress)
         viz.finish(result.record)
+        # The run ends when it is done (goal reached, explored), mostly before the time cap.
+        bar.total = max(done[0], 1)
+        bar.refresh()
     finally:
         bar.close()
         viz.close()

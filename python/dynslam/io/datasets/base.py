@@ -141,6 +141,17 @@ class Dataset(ABC):
         #: The robot's footprint (:class:`~dynslam.io.datasets.footprint.Footprint`), or None: its
         #: returns are masked in every scan before anything else sees it.
         self.footprint: Footprint | None = None
+        #: How far into the log the pass has read, in bytes of :attr:`size_bytes` (for a gzip
+        #: log, compressed bytes): for progress bars with a total and an ETA. Readers that cannot
+        #: tell estimate it from the scans read.
+        self.bytes_read = 0
+
+    @property
+    def size_bytes(self) -> int:
+        """Size of the log on disk: the file, or every file of a bag folder."""
+        if self.path.is_dir():
+            return sum(p.stat().st_size for p in self.path.rglob("*") if p.is_file())
+        return self.path.stat().st_size
 
     @property
     def name(self) -> str:
@@ -149,6 +160,7 @@ class Dataset(ABC):
 
     def __iter__(self) -> Iterator[Scan]:
         self.stats = ReadStats()
+        self.bytes_read = 0
         stats = self.stats
         last = -math.inf
         first_backward = first_duplicate = ""

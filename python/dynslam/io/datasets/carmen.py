@@ -334,11 +334,13 @@ _PARSERS: dict[str, Callable[[_Line, float], Scan]] = {
 }
 
 
-def _open_binary(path: Path) -> gzip.GzipFile | io.BufferedReader:
-    """``path`` as bytes, decompressed if it starts with the gzip magic bytes."""
-    with path.open("rb") as probe:
-        compressed = probe.read(2) == _GZIP_MAGIC
-    return gzip.open(path, "rb") if compressed else path.open("rb")
+def _open_binary(path: Path) -> tuple[gzip.GzipFile | io.BufferedReader, io.BufferedReader]:
+    """``path`` as bytes, decompressed if it starts with the gzip magic bytes, and the file on
+    disk under it (whose position is the progress through the log)."""
+    raw = path.open("rb")
+    compressed = raw.read(2) == _GZIP_MAGIC
+    raw.seek(0)
+    return (gzip.GzipFile(fileobj=raw, mode="rb") if compressed else raw), raw
 
 
 class CarmenDataset(Dataset):
@@ -387,7 +389,8 @@ class CarmenDataset(Dataset):
         wanted = {name.encode(): name for name in self.messages}
         limit = self.limits.max_line_bytes
         number = 0
-        with _open_binary(self.path) as stream:
+        stream, on_disk = _open_binary(self.path)
+        with on_disk, stream:
             try:
                 # readline's bound keeps a line without an end (binary garbage, a decompression
                 # bomb) from being read whole.
@@ -415,6 +418,7 @@ class CarmenDataset(Dataset):
                     scan = _PARSERS[name](line, self.range_max)
                     if scan.odometry is None and latest_odometry is not None:
                         scan.odometry = latest_odometry.copy()
+                    self.bytes_read = on_disk.tell()
                     yield scan
             except (OSError, EOFError, zlib.error) as err:
                 # A damaged or truncated gzip stream fails while reading the line after the last.

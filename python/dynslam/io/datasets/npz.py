@@ -140,6 +140,8 @@ class RecordingDataset(Dataset):
 
     def _read(self) -> Iterator[Scan]:
         data = self._load()
+        # Loaded whole: the file is read.
+        self.bytes_read = self.size_bytes
         offsets = data["offsets"]
         origins = data.get("origins")
         for i in range(offsets.size - 1):

@@ -233,7 +233,11 @@ class RosbagDataset(Dataset):
         # Odometry and TF get passes of their own first, so that the scans then stream in one.
         parents = self._read_tf(bag) if odometry is not None and self.base_to_laser is None else {}
         mounts: dict[str, np.ndarray] = {}
+        # The bag's bytes are mostly its scans: progress by the share of them read.
+        total = max(sum(c.msgcount for c in connections), 1)
+        size = self.size_bytes
         for k, (connection, bag_time, raw) in enumerate(bag.messages(connections=connections)):
+            self.bytes_read = size * (k + 1) // total
             # A sensor_msgs/LaserScan (rosbags types it as object).
             msg: Any = bag.deserialize(raw, connection.msgtype)
             stamp = _stamp(msg.header, bag_time)
