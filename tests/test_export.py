@@ -78,6 +78,11 @@ def test_export_writes_an_mcap_that_reads_back(simrun: Path, tmp_path: Path) -> 
     times = [t for _topic, t, _m in messages]
     assert times == sorted(times)
     assert not list(tmp_path.glob(".*partial")), "the staging folder is left behind"
+    # dynslam reads the lone .mcap back as a log: the same scans.
+    again = list(open_dataset(out))
+    assert [s.stamp for s in again] == pytest.approx([s.stamp for s in scans], abs=1e-6)
+    for a, b in zip(scans, again):
+        np.testing.assert_allclose(b.ranges, a.ranges, rtol=1e-6)
 
     laser = [m for topic, _t, m in messages if topic == "/scan"]
     tf = [m.transforms[0] for topic, _t, m in messages if topic == "/tf"]
@@ -147,6 +152,7 @@ def test_export_folder_and_db3_read_back(simrun: Path, tmp_path: Path, capsys: p
     assert main(["export", str(log), "--out", str(db3), "--quiet"]) == 0
     types, messages = read_bag(db3)
     assert types == TYPES and Counter(t for t, _s, _m in messages)["/scan"] == 16
+    assert len(list(open_dataset(db3))) == 16, "a lone .db3 reads back too"
 
 
 def test_export_refuses_before_the_work(simrun: Path, tmp_path: Path) -> None:

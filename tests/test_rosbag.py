@@ -400,7 +400,12 @@ def test_paths_that_are_not_bags(tmp_path: Path) -> None:
         open_dataset(tmp_path / "missing.bag")
     with pytest.raises(DynslamError, match="a directory, but not a ROS 2 bag"):
         open_dataset(tmp_path)
+    # A lone .db3 or .mcap is read as a bag (dynslam export writes them): garbage is named.
     lone = tmp_path / "lone.db3"
     lone.write_bytes(b"")
-    with pytest.raises(DynslamError, match=rf"{lone}: not a ROS bag"):
-        open_dataset(lone)
+    with pytest.raises(LogFormatError, match=rf"{lone}: cannot read bag"):
+        list(open_dataset(lone))
+    lone = tmp_path / "lone.mcap"
+    lone.write_bytes(b"not an mcap file")
+    with pytest.raises(LogFormatError, match=rf"{lone}: cannot read bag"):
+        list(open_dataset(lone))

@@ -188,7 +188,11 @@ class RosbagDataset(Dataset):
         if path.is_file() and (
             path.suffix in _ROS2_STORAGE_SUFFIXES or path.name == "metadata.yaml"
         ):
-            path = path.parent
+            if (path.parent / "metadata.yaml").is_file():
+                path = path.parent
+            elif path.suffix in _ROS2_STORAGE_SUFFIXES:
+                # A lone .mcap or .db3 (as `dynslam export` writes): rosbags reads it as a bag.
+                return path
         if path.is_dir() and (path / "metadata.yaml").is_file():
             return path
         raise DynslamError(
