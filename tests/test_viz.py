@@ -250,3 +250,32 @@ def test_bad_record_warns_but_does_not_raise(tmp_path):
     viz.log_cycle(_cycles()[2])
     viz.close()
     assert "/metrics/cycle_ms" in _read_rrd(tmp_path / "bad.rrd")
+
+
+def test_summary_legend_and_metrics_sit_beside_the_map():
+    pytest.importorskip("matplotlib")
+    from dynslam.viz.summary import summary_figure
+
+    run = _run()
+    fig = summary_figure(run)
+    ax, side = fig.axes
+    assert ax.get_legend() is None and not ax.texts, "nothing drawn over the map"
+    labels = [t.get_text() for t in side.get_legend().get_texts()]
+    tracks = {int(t) for t in np.asarray(run.object_tracks).reshape(-1) if t >= 0}
+    keyed = [label for label in labels if label.strip().startswith("track ")]
+    assert keyed and len(keyed) == min(len(tracks), 6), labels
+    assert all(int(label.split()[-1]) in tracks for label in keyed)
+    assert side.texts and "collisions" in side.texts[0].get_text()
+    # The box lies right of the map.
+    assert side.get_position().x0 > ax.get_position().x1
+
+
+def test_summary_panel_of_an_exploration_says_explore():
+    from dynslam.viz.summary import panel_lines
+
+    explore = panel_lines({"mode": "explore", "goal_reached": None, "time_to_goal_s": None, "coverage": 0.99, "collisions": 0})
+    assert explore[0] == "mode: explore"
+    assert not any(line.startswith(("goal_reached", "time_to_goal_s")) for line in explore)
+    assert "coverage: 0.99" in explore and "collisions: 0" in explore
+    goal = panel_lines({"mode": "goal", "goal_reached": True, "collisions": 0})
+    assert goal[0] == "goal_reached: yes"

@@ -2,7 +2,8 @@
 
 :func:`write_summary_png` draws the final map (metres, origin lower left), the estimated and the
 true robot trajectory, the people's true tracks, the detected object centres coloured by track,
-the goals and the stops, with a box of the key metrics. It uses a bare
+the goals and the stops; beside the map, the legend with a key of the track colours and a box of
+the key metrics. It uses a bare
 :class:`matplotlib.figure.Figure` on the Agg canvas, never :mod:`matplotlib.pyplot`, so it
 touches no global state and may run in any thread.
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from dynslam.records import RunRecord
 
-__all__ = ["format_summary_table", "write_summary_png"]
+__all__ = ["format_summary_table", "panel_lines", "summary_figure", "write_summary_png"]
 
 #: Metrics shown first in the picture's box and the table, when present; others follow.
 _KEY_ORDER = (
@@ -76,18 +77,48 @@ def _occupancy_rgb(cells: np.ndarray) -> np.ndarray:
     return np.repeat(grey[..., None], 3, axis=2)
 
 
+#: Tracks given a line of their own in the colour key (the most often detected ones).
+_KEYED_TRACKS = 6
+#: Goal metrics, which an exploration has no use for.
+_GOAL_KEYS = ("goal_reached", "goals_reached", "time_to_goal_s", "path_ratio", "path_exists")
+
+
+def panel_lines(metrics: Mapping[str, Any], limit: int = 14) -> list[str]:
+    """The lines of the metrics box: the key metrics first; an exploration says so instead of
+    listing the goal's metrics as "-"."""
+    shown = dict(metrics)
+    lines = []
+    if shown.get("mode") == "explore":
+        lines.append("mode: explore")
+        for key in (*_GOAL_KEYS, "mode"):
+            shown.pop(key, None)
+    keys = _ordered_keys(list(shown))[: max(limit - len(lines), 0)]
+    return lines + [f"{k}: {_fmt(shown[k])}" for k in keys]
+
+
 def write_summary_png(run: RunRecord, path: str | Path, *, dpi: int = 110) -> Path:
     """Draw the run's summary picture to ``path`` (PNG) and return the path."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-
-    fig = Figure(figsize=(10.0, 7.5), dpi=dpi)
+    fig = summary_figure(run, dpi=dpi)
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    fig.savefig(str(path), format="png")
+    return path
+
+
+def summary_figure(run: RunRecord, *, dpi: int = 110) -> Any:
+    """The summary as a :class:`matplotlib.figure.Figure`: the map on the left, and beside it,
+    not over it, the legend, the key of the track colours and the metrics."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    fig = Figure(figsize=(12.5, 7.5), dpi=dpi)
+    grid = fig.add_gridspec(1, 2, width_ratios=(3.3, 1.0))
+    ax = fig.add_subplot(grid[0, 0])
+    side = fig.add_subplot(grid[0, 1])
+    side.axis("off")
     handles: list[Any] = []
 
     g = run.grid
@@ -127,8 +158,14 @@ def write_summary_png(run: RunRecord, path: str | Path, *, dpi: int = 110) -> Pa
         colors = [cmap(int(t) % 20) if t >= 0 else (0.5, 0.5, 0.5, 0.6) for t in ot]
         ax.scatter(oc[:, 0], oc[:, 1], s=4, c=colors, linewidths=0, zorder=3)
         handles.append(
-            Line2D([], [], ls="", marker="o", ms=3, color=colors[0], label="detected objects")
+            Line2D([], [], ls="", marker="o", ms=3, color=colors[0], label="detected objects, by track:")
         )
+        ids, counts = np.unique(ot[ot >= 0], return_counts=True)
+        keyed = ids[np.argsort(-counts, kind="stable")][:_KEYED_TRACKS]
+        for track_id in sorted(int(i) for i in keyed):
+            handles.append(Line2D([], [], ls="", marker="o", ms=5, color=cmap(track_id % 20), label=f"  track {track_id}"))
+        if ids.size > keyed.size:
+            handles.append(Line2D([], [], ls="", label=f"  ({ids.size - keyed.size} more tracks; colours repeat every 20)"))
 
     if run.true_trajectory is not None:
         tt = np.asarray(run.true_trajectory, dtype=float)
@@ -165,20 +202,15 @@ def write_summary_png(run: RunRecord, path: str | Path, *, dpi: int = 110) -> Pa
     ax.set_title(run.title or "dynslam run")
     ax.grid(True, lw=0.3, alpha=0.5)
     if handles:
-        ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.85)
-
+        side.legend(handles=handles, loc="upper left", fontsize=8, frameon=False, borderaxespad=0.0)
     if run.metrics:
-        keys = _ordered_keys(list(run.metrics))[:14]
-        text = "\n".join(f"{k}: {_fmt(run.metrics[k])}" for k in keys)
-        ax.text(
-            0.01, 0.99, text, transform=ax.transAxes, va="top", ha="left", fontsize=8,
-            family="monospace", zorder=10,
-            bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.85, "edgecolor": "0.6"},
+        side.text(
+            0.0, 0.42, "\n".join(panel_lines(run.metrics)), transform=side.transAxes, va="top", ha="left",
+            fontsize=8, family="monospace",
+            bbox={"boxstyle": "round", "facecolor": "white", "edgecolor": "0.6"},
         )
-
     fig.tight_layout()
-    fig.savefig(str(path), format="png")
-    return path
+    return fig
 
 
 def _track_cmap():
