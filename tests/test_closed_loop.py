@@ -177,8 +177,9 @@ def test_demo_writes_a_recording_with_the_expected_entities_and_a_picture(tmp_pa
     entities = {chunk.entity_path for chunk in RrdReader(str(rrd)).stream().to_chunks()}
     for entity in (
         "/world/map",
-        "/world/scan/static",
-        "/world/scan/dynamic",
+        "/world/robot/scan/static",
+        "/world/robot/scan/dynamic",
+        "/world/robot/body",
         "/world/objects",
         "/world/predictions",
         "/world/path",

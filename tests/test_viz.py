@@ -100,8 +100,9 @@ def test_rerun_recording_has_expected_entities(tmp_path):
     chunks = _read_rrd(out)
     for entity in (
         "/world/map",
-        "/world/scan/static",
-        "/world/scan/dynamic",
+        "/world/robot/scan/static",
+        "/world/robot/scan/dynamic",
+        "/world/robot/body",
         "/world/objects",
         "/world/predictions",
         "/world/path",
@@ -279,3 +280,36 @@ def test_summary_panel_of_an_exploration_says_explore():
     assert "coverage: 0.99" in explore and "collisions: 0" in explore
     goal = panel_lines({"mode": "goal", "goal_reached": True, "collisions": 0})
     assert goal[0] == "goal_reached: yes"
+
+
+def test_rerun_robot_is_a_frame_with_its_scan_and_velocity_arrows(tmp_path):
+    from dynslam.geometry import to_body
+
+    out = tmp_path / "frames.rrd"
+    viz = RerunVisualizer(path=out)
+    viz.begin("frames", (-1.5, -1.0, 1.5, 1.0))
+    cycles = _cycles()
+    for c in cycles:
+        viz.log_cycle(c)
+    viz.close()
+    chunks = _read_rrd(out)
+
+    def column(entity: str, suffix: str) -> list:
+        values = []
+        for ch in chunks[entity]:
+            rb = ch.to_record_batch()
+            names = [n for n in rb.schema.names if n.endswith(suffix)]
+            values += rb.column(names[0]).to_pylist() if names else []
+        return values
+
+    translations = column("/world/robot", "translation")
+    np.testing.assert_allclose([t[0][:2] for t in translations], [c.pose[:2] for c in cycles], atol=1e-6)
+    # The static returns of the last cycle, in its robot frame.
+    last = cycles[-1]
+    logged = np.array(column("/world/robot/scan/static", "positions")[-1])
+    expected = to_body(last.pose, last.points[~last.dynamic])
+    np.testing.assert_allclose(logged, expected, atol=1e-5)
+    # One arrow a cycle, for the object whose track knows its velocity (0.2, 0).
+    vectors = column("/world/velocities", "vectors")
+    assert len(vectors) == N_CYCLES
+    np.testing.assert_allclose(np.array(vectors).reshape(-1, 2), np.tile([0.2, 0.0], (N_CYCLES, 1)), atol=1e-6)

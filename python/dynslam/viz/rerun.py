@@ -11,13 +11,15 @@ Entity paths of the rerun recording (timelines ``time`` in seconds and ``cycle``
     world                 Transform3D flipping y (rerun's 2D views draw y down; the map is y up)
     world/map             occupancy grid, Image (grey unknown, white free, black occupied) under
                           a Transform3D that scales pixels to metres and moves them to the origin
-    world/scan/static     Points2D, grey
-    world/scan/dynamic    Points2D, red
     world/objects         Boxes2D, labels "id N", coloured by track
+    world/velocities      Arrows2D from each tracked object's centre: its velocity, one second
     world/predictions     LineStrips2D, one strip per confirmed track
     world/path            LineStrips2D, the path being followed
     world/replans         LineStrips2D, earlier paths, faint
-    world/robot           LineStrips2D, footprint circle and heading line (estimated pose)
+    world/robot           Transform3D: the estimated (laser) pose, a frame the viewer can follow
+    world/robot/body      LineStrips2D, footprint circle and heading line, in the robot frame
+    world/robot/scan/static   Points2D, grey, in the robot frame
+    world/robot/scan/dynamic  Points2D, red, in the robot frame
     world/robot_truth     LineStrips2D, the same at the true pose (when a simulator knows it)
     world/people_truth    Points2D with radii (true movers)
     world/goal            Points2D
@@ -39,6 +41,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from dynslam.geometry import to_body
 from dynslam.records import CycleRecord, GridSnapshot, RunRecord
 
 __all__ = ["NullVisualizer", "RerunVisualizer", "Visualizer", "grid_to_grey", "track_color"]
@@ -230,7 +233,7 @@ class RerunVisualizer:
         self._grid_count = 0
         self._last_path: np.ndarray | None = None
         self._old_paths: deque[np.ndarray] = deque(maxlen=max(1, max_replans))
-        self._had_objects = self._had_pred = self._had_people = self._had_path = False
+        self._had_objects = self._had_pred = self._had_people = self._had_path = self._had_arrows = False
         self._had_goal = False
         self._goal: tuple[float, float] | None = None
         self._was_stopped = False
@@ -386,12 +389,18 @@ class RerunVisualizer:
                 self._log_grid(c.grid)
             self._grid_count += 1
 
-        pts = _as_points(c.points)
+        # The robot is a frame: its scan and body hang under it, so the viewer can follow it.
+        x, y, theta = (float(v) for v in c.pose[:3])
+        rec.log(
+            "world/robot",
+            rr.Transform3D(translation=[x, y, 0.0], rotation=rr.RotationAxisAngle(axis=[0.0, 0.0, 1.0], radians=theta)),
+        )
+        pts = to_body(c.pose, _as_points(c.points)).astype(np.float32).reshape(-1, 2)
         dyn = np.asarray(c.dynamic, dtype=bool).reshape(-1)
         if dyn.shape[0] != pts.shape[0]:
             dyn = np.zeros(pts.shape[0], dtype=bool)
-        rec.log("world/scan/static", rr.Points2D(pts[~dyn], colors=_STATIC, radii=-1.5))
-        rec.log("world/scan/dynamic", rr.Points2D(pts[dyn], colors=_DYNAMIC, radii=-2.5))
+        rec.log("world/robot/scan/static", rr.Points2D(pts[~dyn], colors=_STATIC, radii=-1.5))
+        rec.log("world/robot/scan/dynamic", rr.Points2D(pts[dyn], colors=_DYNAMIC, radii=-2.5))
 
         if c.objects or self._had_objects:
             if c.objects:
@@ -406,6 +415,21 @@ class RerunVisualizer:
                 )
             else:
                 rec.log("world/objects", rr.Clear(recursive=False))
+            moving = [o for o in c.objects if o.velocity is not None]
+            if moving:
+                # Where each will be in a second at its track's velocity.
+                rec.log(
+                    "world/velocities",
+                    rr.Arrows2D(
+                        origins=np.array([o.center for o in moving], dtype=np.float32),
+                        vectors=np.array([o.velocity for o in moving], dtype=np.float32),
+                        colors=_track_colors([o.track for o in moving]),
+                        radii=-1.5,
+                    ),
+                )
+            elif self._had_arrows:
+                rec.log("world/velocities", rr.Clear(recursive=False))
+            self._had_arrows = bool(moving)
             self._had_objects = bool(c.objects)
 
         if c.predictions or self._had_pred:
@@ -434,8 +458,8 @@ class RerunVisualizer:
         self._log_path(c)
 
         rec.log(
-            "world/robot",
-            rr.LineStrips2D(_footprint(c.pose, c.robot_radius), colors=_ROBOT, radii=-2.0),
+            "world/robot/body",
+            rr.LineStrips2D(_footprint((0.0, 0.0, 0.0), c.robot_radius), colors=_ROBOT, radii=-2.0),
         )
         if c.true_pose is not None:
             rec.log(
