@@ -13,7 +13,7 @@ mod sim;
 mod slam;
 
 pyo3::create_exception!(
-    _core,
+    dynslam._core,
     DynslamError,
     pyo3::exceptions::PyValueError,
     "An input that dynslam cannot use; the message names the input and the place."
