@@ -224,3 +224,28 @@ def test_live_summary_file_is_checked_before_the_run(tmp_path: Path, capsys: pyt
     assert str(folder) in err and "folder" in err and "lidar" not in err.lower()
     with pytest.raises(SystemExit):
         main(["live", "--lidar", "127.0.0.1:1", "--radio", "lorasim://nowhere", "--goal", "1,1", "--json", str(tmp_path / "s.json")])
+
+
+def test_demo_without_the_viz_extra_still_prints_its_table_and_json(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An on-robot install has no rerun-sdk or matplotlib: one line says how to get them."""
+    import builtins
+
+    real_import = builtins.__import__
+
+    def without_viz(name: str, *args: object, **kwargs: object) -> object:
+        if name.split(".")[0] in ("rerun", "matplotlib"):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", without_viz)
+    status = main(["demo", "--out", str(tmp_path), "--max-time", "5", "--quiet"])
+    captured = capsys.readouterr()
+    assert status == 0
+    hints = [line for line in captured.err.splitlines() if "pip install 'dynslam[viz]'" in line]
+    assert len(hints) == 2, captured.err  # the recording and the picture
+    summary = json.loads(captured.out.splitlines()[-1])
+    assert summary["recording"] is None and summary["picture"] is None and summary["cycles"] >= 50
+    assert "collisions" in captured.out
+    assert not list(tmp_path.glob("*.rrd")) and not (tmp_path / "summary.png").exists()

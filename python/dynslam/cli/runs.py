@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 from dynslam.cli.common import Commands, UsageError
+from dynslam.errors import DynslamError
 
 __all__ = ["add_commands"]
 
@@ -73,7 +75,14 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     rrd = None if args.no_rerun else out / f"{args.name}.rrd"
-    viz = NullVisualizer() if args.no_rerun and not args.spawn else RerunVisualizer(path=rrd, spawn=args.spawn)
+    viz: Any = NullVisualizer()
+    if not args.no_rerun or args.spawn:
+        try:
+            viz = RerunVisualizer(path=rrd, spawn=args.spawn)
+        except DynslamError as missing:
+            # An on-robot install has no viz extra: the run, its table and JSON still come.
+            print(f"dynslam: warning: {missing}", file=sys.stderr)
+            rrd = None
     viz.begin(f"dynslam {args.name}: {args.scenario} seed {args.seed}", None)
     bar = tqdm(total=round(args.max_time), desc=f"{args.name} {args.scenario}", unit="sim s", disable=args.quiet or None)
     done = [0]
@@ -94,20 +103,25 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
         bar.close()
         viz.close()
     wall = time.perf_counter() - t0
-    png = write_summary_png(result.record, out / "summary.png")
+    png: Path | None = None
+    try:
+        png = write_summary_png(result.record, out / "summary.png")
+    except DynslamError as missing:
+        print(f"dynslam: warning: {missing}", file=sys.stderr)
     metrics = result.metrics.to_dict()
     metrics["wall_s"] = wall
     print(format_summary_table(metrics))
     if rrd is not None:
         print(f"recording: {rrd}")
-    print(f"picture:   {png}")
+    if png is not None:
+        print(f"picture:   {png}")
     # The last line, as every command's: one JSON object (NaN, which JSON has not, as null).
     def finite(v: Any) -> Any:
         if isinstance(v, dict):
             return {k: finite(x) for k, x in v.items()}
         return None if isinstance(v, float) and not math.isfinite(v) else v
 
-    line = {**finite(metrics), "recording": None if rrd is None else str(rrd), "picture": str(png)}
+    line = {**finite(metrics), "recording": None if rrd is None else str(rrd), "picture": None if png is None else str(png)}
     print(json.dumps(line, allow_nan=False))
     # navigate: a goal not reached is a result below its bar.
     return 1 if mode == "goal" and not result.metrics.goal_reached else 0
@@ -141,8 +155,6 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    import sys
-
     from tqdm import tqdm
 
     from dynslam.cli.batch import write_table

@@ -41,6 +41,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from dynslam.errors import DynslamError
 from dynslam.geometry import to_body
 from dynslam.records import CycleRecord, GridSnapshot, RunRecord
 
@@ -102,6 +103,10 @@ _PALETTE = np.array(
     dtype=np.uint8,
 )
 _UNTRACKED = (160, 160, 160)
+
+
+#: What to say when the ``viz`` extra is missing (``what``: what it would have made).
+VIZ_HINT = "{what} needs the viz extra (rerun-sdk, matplotlib): pip install 'dynslam[viz]'"
 
 
 def _packed(*rgba: int) -> np.ndarray:
@@ -220,7 +225,10 @@ class RerunVisualizer:
         flip_y: bool = True,
         max_replans: int = 30,
     ) -> None:
-        import rerun as rr
+        try:
+            import rerun as rr
+        except ImportError:
+            raise DynslamError(VIZ_HINT.format(what="a rerun recording")) from None
 
         self._rr = rr
         self.path = Path(path) if path is not None else None

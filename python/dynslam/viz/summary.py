@@ -98,7 +98,13 @@ def panel_lines(metrics: Mapping[str, Any], limit: int = 14) -> list[str]:
 
 def write_summary_png(run: RunRecord, path: str | Path, *, dpi: int = 110) -> Path:
     """Draw the run's summary picture to ``path`` (PNG) and return the path."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+    except ImportError:
+        from dynslam.errors import DynslamError
+        from dynslam.viz.rerun import VIZ_HINT
+
+        raise DynslamError(VIZ_HINT.format(what="the summary picture")) from None
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
