@@ -59,7 +59,10 @@ class Perception:
         self.start = np.asarray(start, dtype=np.float64)
         self.slam = slam
         # The robot acts on what it sees now: no lag waiting for later scans to decide objects.
-        self.detector = Detector(replace(detector, lag=0.0))
+        # No track continuation either: the planner already coasts confirmed tracks on their
+        # predictions, and continued objects held passages shut (explore seed 3002: coverage
+        # 0.992 without, 0.952 with).
+        self.detector = Detector(replace(detector, lag=0.0, continue_gate=0.0))
         self.grid = _core.OccupancyGrid(resolution, max_free_range=cfg.sensor_range + 1.0)
         self._last_map = -np.inf
 

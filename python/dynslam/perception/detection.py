@@ -134,7 +134,7 @@ class DetectorConfig:
     #: farther than the gate) keeps its
     #: object where the free-space test missed it: the scan's segment nearest its prediction,
     #: within this distance (m), no larger than ``continue_extent`` and not continuing a surface.
-    #: 0: off.
+    #: 0: off (the closed loop and ``live`` use 0).
     continue_gate: float = 0.4
     #: Default mode: slowest track (m/s) whose object ``continue_gate`` keeps.
     continue_speed: float = 0.3

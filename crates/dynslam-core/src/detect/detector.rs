@@ -144,8 +144,9 @@ pub struct DetectorConfig {
     /// object if no larger than `continue_extent`, not continuing a surface, and not a place
     /// the scans before it saw occupied (`Detector::held_before`) or the lag's after it held. A walker's
     /// place is not seen free in every scan (beams that return nothing, a leg hidden behind the
-    /// other); the track knows where it went. 0 turns it off. Default 0.4 m: the body of a
-    /// person, against the 0.08 m jitter of a centre.
+    /// other); the track knows where it went. 0 turns it off (the closed loop and `live` do: the
+    /// planner coasts confirmed tracks on their predictions anyway). Default 0.4 m: the body of
+    /// a person, against the 0.08 m jitter of a centre.
     pub continue_gate: f64,
     /// Default mode: slowest track (m/s) whose object is kept by `continue_gate`. Default 0.3:
     /// the slow walk the self-clearance and the lag are set for; people who stand and chat go
