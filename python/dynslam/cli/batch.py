@@ -210,7 +210,7 @@ def _cell(value: Any) -> Any:
 
 
 def detector_config(params: dict[str, Any], source: str) -> Any:
-    """The :class:`~dynslam.detection.DetectorConfig` of the ``detector.*`` keys of ``params``
+    """The :class:`~dynslam.perception.detection.DetectorConfig` of the ``detector.*`` keys of ``params``
     (``detector.tracking.gate`` sets ``[tracking] gate``); errors name ``source``."""
     return _detector_config(params, source)
 

@@ -47,7 +47,7 @@ class PosedPoints:
 
     @classmethod
     def from_scans(cls, scans: Sequence[object], poses: Sequence[np.ndarray]) -> PosedPoints:
-        """From :class:`~dynslam.datasets.Scan` objects and the laser pose used for each."""
+        """From :class:`~dynslam.io.datasets.Scan` objects and the laser pose used for each."""
         if len(scans) != len(poses):
             raise ValueError(f"{len(scans)} scans but {len(poses)} poses")
         stamps = np.array([float(s.stamp) for s in scans], dtype=np.float64)  # type: ignore[attr-defined]

@@ -131,7 +131,7 @@ class Slam:
         """The occupancy grid of every scan taken so far, at the poses as estimated now.
 
         With ``remove_dynamic`` the returns of moving objects do not mark cells occupied (see
-        :func:`dynslam.mapping.build_map`). ``probabilities()`` / ``classify()`` give it as a
+        :func:`dynslam.perception.occupancy.build_map`). ``probabilities()`` / ``classify()`` give it as a
         numpy array (row 0 at the bottom), with ``origin`` (x, y of the lower-left corner) and
         ``resolution`` (metres a cell).
         """
@@ -212,7 +212,7 @@ def run_slam(
     config: Mapping[str, Any] | None = None,
     **options: Any,
 ) -> list[tuple[float, np.ndarray]]:
-    """Runs :class:`Slam` over every scan of ``dataset`` (a :class:`~dynslam.datasets.Dataset`
+    """Runs :class:`Slam` over every scan of ``dataset`` (a :class:`~dynslam.io.datasets.Dataset`
     or any iterable of scans), optimises the graph at the end, and returns every scan's
     ``(stamp, pose)``.
 
