@@ -26,8 +26,9 @@ def _fail(kind: str) -> None:
     raise DynslamError("worker input")
 
 
-@pytest.mark.parametrize(("kind", "text"), [("log", "w.log: no scans"), ("core", "worker input")])
-def test_an_error_in_a_worker_process_reaches_the_caller(kind: str, text: str) -> None:
+def test_an_error_in_a_worker_process_reaches_the_caller() -> None:
     with multiprocessing.get_context("spawn").Pool(1) as pool:
-        with pytest.raises(DynslamError, match=text):
-            pool.apply(_fail, (kind,))
+        for kind, text in (("log", "w.log: no scans"), ("core", "worker input")):
+            with pytest.raises(DynslamError, match=text) as caught:
+                pool.apply(_fail, (kind,))
+            assert isinstance(caught.value, LogFormatError) == (kind == "log")
