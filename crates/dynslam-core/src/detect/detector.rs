@@ -495,26 +495,31 @@ impl Detector {
         for f in self.history.iter().filter(|f| f.stamp > stamp && f.stamp <= stamp + self.config.lag) {
             // Each scan stands for the time since the one before it.
             let period = f.stamp - std::mem::replace(&mut previous, f.stamp);
-            let origin = f.image.pose().position();
-            let (mut seen, mut occupied) = (0usize, 0usize);
-            for p in points {
-                let rho = (p - origin).norm();
-                // The margins of the flicker test: a wall just behind a walker is not the walker.
-                let margins = self.margins(rho, 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
-                match f.image.evidence_around(p, margins) {
-                    Evidence::Occupied => {
-                        seen += 1;
-                        occupied += 1;
-                    }
-                    Evidence::Free | Evidence::Open => seen += 1,
-                    _ => {}
-                }
-            }
-            if seen > 0 && 2 * occupied >= seen {
+            if self.holds(f, points) == Some(true) {
                 held += period;
             }
         }
         2.0 * held >= self.config.lag
+    }
+
+    /// Whether scan `f` saw the place of `points` held: half or more of the points it saw
+    /// (free or occupied) occupied, within the margins of the flicker test (a wall just behind a
+    /// walker is not the walker). None when it saw none of them.
+    fn holds(&self, f: &Frame, points: &[Point2<f64>]) -> Option<bool> {
+        let origin = f.image.pose().position();
+        let (mut seen, mut occupied) = (0usize, 0usize);
+        for p in points {
+            let margins = self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
+            match f.image.evidence_around(p, margins) {
+                Evidence::Occupied => {
+                    seen += 1;
+                    occupied += 1;
+                }
+                Evidence::Free | Evidence::Open => seen += 1,
+                _ => {}
+            }
+        }
+        (seen > 0).then_some(2 * occupied >= seen)
     }
 
     /// The segments of the scan at `p.stamp` that continue walking tracks (see
@@ -567,22 +572,9 @@ impl Detector {
     fn held_before(&self, points: &[Point2<f64>], stamp: f64) -> bool {
         let (mut held, mut saw) = (0usize, 0usize);
         for f in self.history.iter().filter(|f| f.stamp <= stamp - self.config.self_clearance) {
-            let origin = f.image.pose().position();
-            let (mut seen, mut occupied) = (0usize, 0usize);
-            for p in points {
-                let margins = self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
-                match f.image.evidence_around(p, margins) {
-                    Evidence::Occupied => {
-                        seen += 1;
-                        occupied += 1;
-                    }
-                    Evidence::Free | Evidence::Open => seen += 1,
-                    _ => {}
-                }
-            }
-            if seen > 0 {
+            if let Some(holds) = self.holds(f, points) {
                 saw += 1;
-                held += usize::from(2 * occupied >= seen);
+                held += usize::from(holds);
             }
         }
         held as f64 > self.config.static_share * saw as f64
