@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
 
 import numpy as np
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -491,3 +493,15 @@ def test_random_bad_scans_raise_only_dynslam_error(scans, literal, corruption, w
             continue
         # A refused scan leaves the detector as it was: the rest go through.
         _assert_finite_objects(d.update(scan, pose))
+
+
+@pytest.mark.parametrize("field", ["lag", "continue_speed"])
+def test_a_nan_parameter_is_an_error_naming_it(field):
+    import math
+
+    from dynslam import Detector, DetectorConfig, DynslamError
+
+    with pytest.raises(DynslamError, match=rf"{field} = nan is not a finite number"):
+        Detector(DetectorConfig(**{field: math.nan}))
+    with pytest.raises(DynslamError, match=r"tracking\.gate = inf"):
+        Detector(DetectorConfig(tracking=dataclasses.replace(DetectorConfig().tracking, gate=math.inf)))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -148,8 +149,19 @@ class DetectorConfig:
         return dataclasses.asdict(self)
 
     def to_json(self) -> str:
-        """The parameters as the JSON the Rust core reads."""
-        return json.dumps(self.to_dict())
+        """The parameters as the JSON the Rust core reads; a NaN or infinite value is an error
+        naming its field (JSON has no NaN, and the core would only see a syntax error)."""
+
+        def check(data: dict[str, Any], prefix: str) -> None:
+            for key, value in data.items():
+                if isinstance(value, dict):
+                    check(value, f"{prefix}{key}.")
+                elif isinstance(value, float) and not math.isfinite(value):
+                    raise DynslamError(f"detector config: {prefix}{key} = {value} is not a finite number")
+
+        data = self.to_dict()
+        check(data, "")
+        return json.dumps(data)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> DetectorConfig:
