@@ -220,3 +220,28 @@ def test_asha_cuts_a_trial_already_worse(logs: Path, local_ray) -> None:
     assert [t.status for t in trials] == ["complete", "complete", "stopped", "complete"]
     assert trials[2].params == {"detector.min_travel": 0.0, "detector.noise_sigmas": 5.0}
     assert len(trials[2].rows) == 1 and best_trial(trials) is trials[1]
+
+
+def test_optuna_search_samples_the_space_and_finds_the_feasible_best(logs: Path, local_ray) -> None:
+    pytest.importorskip("optuna")
+    spec_path = logs / "optuna-run.toml"
+    spec_path.write_text(
+        SPEC.replace('method = "grid"', 'method = "optuna"\nsamples = 6\nseed = 3').replace(
+            '"detector.noise_sigmas" = [3.0, 5.0]', '"detector.noise_sigmas" = {uniform = [3.0, 5.0]}'
+        )
+    )
+    spec = load_tune_spec(spec_path)
+    trials = run_tune(spec)
+    assert len(trials) == 6 and all(t.status in ("complete", "stopped") for t in trials)
+    for t in trials:
+        assert t.params["detector.min_travel"] in (0.0, 0.3)
+        assert 3.0 <= t.params["detector.noise_sigmas"] <= 5.0
+    # Optuna's sampler proposes its own values, not the grid's.
+    assert len({t.params["detector.noise_sigmas"] for t in trials}) > 2
+    best = best_trial(trials)
+    # Seeded, the sampler's first six draws hold both min_travel values; only 0.3 is feasible.
+    assert best is not None and best.figures["feasible"] and best.params["detector.min_travel"] == 0.3
+    for trial in trials:
+        for base, row in zip(spec.tasks, trial.rows):
+            single = run_task(Task("detect", base.input, {**base.params, **trial.params}, base.reference))
+            assert _exact(row) == _exact(single)
