@@ -63,6 +63,20 @@ def test_fr079_with_its_poses_reports_little_structure(tmp_path):
     assert 100 * row.static / row.scans <= 3, row
 
 
+CSAIL = DATA / "csail-robotlaser1.log"
+
+
+@pytest.mark.skipif(not CSAIL.exists(), reason="real logs not beside the repo")
+def test_csail_with_slam_poses_gives_pose_breaks_not_objects(tmp_path):
+    # Without odometry SLAM loses CSAIL's 0.64 s gaps in a fifth of its scans; each wrong match
+    # showed walls as movers: 72.4 objects per 100 scans, 5.5 on structure (log poses: 7.0, 0.3).
+    # Scans that disagree with the one before on the pose now report nothing: 6.9 and 0.6.
+    row = _bench().run_detection(CSAIL.name, "slam", ["--no-log-poses"], tmp_path, [])
+    assert row.scans == 686
+    assert 100 * row.static / row.scans <= 2, row
+    assert 100 * row.objects / row.scans <= 15, row
+
+
 @needs_data
 def test_person_labels_of_the_moving_bag_lie_on_returns():
     labels = read_person_labels(MOVING)

@@ -64,6 +64,13 @@ impl PyDetector {
         beams_array(py, self.inner.moving_beams())
     }
 
+    /// Scans so far that disagreed with the scan before them on the pose (no objects there;
+    /// see `DetectorConfig.max_see_through`).
+    #[getter]
+    fn pose_breaks(&self) -> usize {
+        self.inner.pose_breaks()
+    }
+
     /// The live tracks as dicts: id, confirmed, velocity_known, position, velocity, speed,
     /// speed_kmh, hits.
     fn tracks<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {

@@ -148,6 +148,9 @@ class Detector:
         """The objects still waiting for later scans (``lag``); call after the last scan."""
     def moving_beams(self) -> npt.NDArray[np.int64]:
         """Beams of the last scan with evidence of motion, before clustering (for maps)."""
+    @property
+    def pose_breaks(self) -> int:
+        """Scans so far that disagreed with the scan before them on the pose (no objects)."""
     def tracks(self) -> list[dict[str, Any]]:
         """Live tracks: id, confirmed, velocity_known, position, velocity, speed, speed_kmh, hits."""
     def predictions(self, horizon: float, step: float) -> list[tuple[int, npt.NDArray[np.float64]]]:

@@ -354,6 +354,15 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     }
     if footprint is not None:
         summary["footprint_returns"] = stats.footprint_returns
+    if run.pose_breaks > _WARN_SHARE * run.scans:
+        warnings.warn(
+            f"{run.pose_breaks} of {run.scans} scans disagreed with the scan before them on the pose "
+            "(much of the scan lies where the one before saw through): no objects there, and "
+            "nothing compared across them; the poses are wrong there"
+            + (" (see SLAM's match warnings)" if args.poses == "slam" else ""),
+            RuntimeWarning,
+            stacklevel=2,
+        )
     if args.poses_out is not None:
         from dynslam.eval.slam import write_poses
 

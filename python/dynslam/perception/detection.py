@@ -141,6 +141,12 @@ class DetectorConfig:
     continue_speed: float = 0.3
     #: Default mode: largest box diagonal (m) of a segment ``continue_gate`` keeps.
     continue_extent: float = 1.0
+    #: Default mode: largest share of a scan's returns that the scan before it may have seen
+    #: through before the two disagree on the pose, not on what moved (movers are a minority of
+    #: a view: under 0.27 on the real logs with sound poses; a wrong scan match puts half a scan
+    #: there). Such a scan is a pose break: no objects, and history and tracks before it are
+    #: dropped (:attr:`Detector.pose_breaks`). 1: off.
+    max_see_through: float = 0.4
     #: Tracking of the detected objects.
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
 
@@ -291,6 +297,13 @@ class Detector:
         """
         return self._core.moving_beams()
 
+    @property
+    def pose_breaks(self) -> int:
+        """Scans so far that disagreed with the scan before them on the pose: they gave no
+        objects, and nothing before them was compared with what came after
+        (``DetectorConfig.max_see_through``)."""
+        return int(self._core.pose_breaks)
+
     def tracks(self) -> list[dict[str, Any]]:
         """The live tracks: id, confirmed, position, velocity, speed, speed_kmh, hits."""
         return self._core.tracks()
@@ -309,6 +322,8 @@ class DetectionRun:
     objects: int = 0
     tracks: int = 0
     busy_seconds: float = 0.0
+    #: Scans that disagreed with the scan before them on the pose (:attr:`Detector.pose_breaks`).
+    pose_breaks: int = 0
 
     @property
     def ms_per_cycle(self) -> float:
@@ -320,6 +335,7 @@ class DetectionRun:
         return {
             "scans": self.scans, "cycles": self.cycles, "objects": self.objects,
             "tracks": self.tracks, "ms_per_cycle": round(self.ms_per_cycle, 4),
+            "pose_breaks": self.pose_breaks,
         }
 
 
@@ -355,5 +371,6 @@ def detect_log(
         on_objects(None, rest)
     run.cycles = detector.cycles
     run.busy_seconds = detector.busy_seconds
+    run.pose_breaks = detector.pose_breaks
     run.tracks = len(tracks)
     return run

@@ -155,6 +155,15 @@ pub struct DetectorConfig {
     /// Default mode: largest box diagonal (m) of a segment kept by `continue_gate`. Default 1.0:
     /// a person, legs apart; a wall beside the walker is longer.
     pub continue_extent: f64,
+    /// Default mode: largest share of a scan's returns that the scan before it may have seen
+    /// through (its beams passed them by the free-space margin) before the two are taken to
+    /// disagree on the pose rather than on what moved. Movers are a minority of a view: on the
+    /// real logs with sound poses the share stays under 0.27 (people crowding a stationary
+    /// sensor), while a scan matcher's wrong match puts half a scan or more in seen-through
+    /// space. A scan past it is a pose break: it reports nothing, and the history and tracks
+    /// before it are dropped, since nothing can be compared across it
+    /// ([`Detector::pose_breaks`] counts them). 1 turns the check off. Default 0.4.
+    pub max_see_through: f64,
     /// Tracking of the detected objects.
     pub tracking: TrackerConfig,
 }
@@ -193,6 +202,7 @@ impl Default for DetectorConfig {
             continue_gate: 0.4,
             continue_speed: 0.3,
             continue_extent: 1.0,
+            max_see_through: 0.4,
             tracking: TrackerConfig::default(),
         }
     }
@@ -261,6 +271,10 @@ impl DetectorConfig {
         finite("static_share", self.static_share)?;
         if !(0.0..=1.0).contains(&self.static_share) {
             return Err(CoreError::OutOfRange { field: "static_share".into(), value: self.static_share, expected: "in [0, 1]".into() });
+        }
+        finite("max_see_through", self.max_see_through)?;
+        if !(0.0..=1.0).contains(&self.max_see_through) || self.max_see_through == 0.0 {
+            return Err(CoreError::OutOfRange { field: "max_see_through".into(), value: self.max_see_through, expected: "in (0, 1]".into() });
         }
         finite("min_fill", self.min_fill)?;
         if !(0.0..=1.0).contains(&self.min_fill) {
@@ -384,6 +398,7 @@ pub struct Detector {
     directions: BeamDirections,
     moving_beams: Vec<usize>,
     pending: VecDeque<Pending>,
+    pose_breaks: usize,
 }
 
 impl Detector {
@@ -391,7 +406,7 @@ impl Detector {
     pub fn new(config: DetectorConfig) -> Result<Self> {
         config.validate()?;
         let tracker = Tracker::new(config.tracking.clone())?;
-        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new(), pending: VecDeque::new() })
+        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new(), pending: VecDeque::new(), pose_breaks: 0 })
     }
 
     /// The configuration.
@@ -411,6 +426,12 @@ impl Detector {
     /// The tracker (tracks, predictions).
     pub fn tracker(&self) -> &Tracker {
         &self.tracker
+    }
+
+    /// How many scans so far disagreed with the scan before them on the pose (see
+    /// [`DetectorConfig::max_see_through`]).
+    pub fn pose_breaks(&self) -> usize {
+        self.pose_breaks
     }
 
     /// Detects the dynamic objects of `scan` taken from laser `pose`. Scans must come in time
@@ -445,6 +466,17 @@ impl Detector {
             members: segments.into_iter().map(|(idx, _)| idx).collect(),
             image,
         };
+        if self.config.mode == Mode::Default && self.breaks_pose(&frame) {
+            self.pose_breaks += 1;
+            // The objects waiting for later scans are decided by the scans before the break.
+            let out = self.release(f64::INFINITY)?;
+            self.history.clear();
+            self.tracker.forget_tracks();
+            self.remember(frame);
+            self.last_stamp = Some(stamp);
+            self.moving_beams.clear();
+            return Ok(out);
+        }
         let (found, moving_beams) = match self.config.mode {
             Mode::Literal => (self.literal(&frame), Vec::new()),
             Mode::Default => self.improved(&frame),
@@ -631,6 +663,28 @@ impl Detector {
                 Descriptor::of(&pts).map(|d| (idx, d))
             })
             .collect()
+    }
+
+    /// Whether more than [`DetectorConfig::max_see_through`] of the returns of `b` that the
+    /// scan before it saw (free or occupied) lie where that scan's beams passed beyond them.
+    fn breaks_pose(&self, b: &Frame) -> bool {
+        if self.config.max_see_through >= 1.0 {
+            return false;
+        }
+        let Some(a) = self.history.back() else { return false };
+        let origin = a.image.pose().position();
+        let (mut seen, mut through) = (0usize, 0usize);
+        for p in &b.points {
+            match a.image.evidence_around(p, self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin)) {
+                Evidence::Free => {
+                    seen += 1;
+                    through += 1;
+                }
+                Evidence::Occupied => seen += 1,
+                _ => {}
+            }
+        }
+        through as f64 > self.config.max_see_through * seen as f64
     }
 
     fn remember(&mut self, frame: Frame) {
@@ -994,6 +1048,39 @@ mod tests {
         let results = run("static-scene", 2, Mode::Default);
         let objects: usize = results.iter().map(|(o, _)| o.len()).sum();
         assert_eq!(objects, 0, "no movers, no objects");
+    }
+
+    /// Objects and pose breaks of `name` (seed 2) when the poses of scans 40 to 43 are off by
+    /// `jump`: a few wrong scan matches, after which the matcher finds its way back.
+    fn with_pose_jump(name: &str, jump: Pose2, max_see_through: f64) -> (usize, usize) {
+        let mut sim = Simulator::new(scenarios::get(name).expect("built-in"), 2).expect("sim");
+        let angles = sim.angles().to_vec();
+        let limits = RangeLimits { min: sim.lidar().range_min, max: sim.lidar().range_max };
+        let config = DetectorConfig { max_see_through, ..DetectorConfig::default() };
+        let mut detector = Detector::new(config).expect("config");
+        let mut objects = 0;
+        while let Some(scan) = sim.next_scan() {
+            let pose = if (40..44).contains(&scan.index) { jump.compose(&scan.pose) } else { scan.pose };
+            let input = ScanInput { index: scan.index, stamp: scan.stamp, ranges: &scan.ranges, angles: &angles, limits };
+            objects += detector.update(&input, pose).expect("valid scan").len();
+        }
+        objects += detector.finish().expect("finish").len();
+        (objects, detector.pose_breaks())
+    }
+
+    #[test]
+    fn a_pose_jump_is_a_break_not_a_burst_of_objects() {
+        let jump = Pose2::new(0.5, -0.3, 0.2);
+        let (objects_off, breaks_off) = with_pose_jump("static-scene", jump, 1.0);
+        assert_eq!(breaks_off, 0);
+        assert!(objects_off > 0, "without the check the jump shows walls as movers");
+        let (objects, breaks) = with_pose_jump("static-scene", jump, DetectorConfig::default().max_see_through);
+        // Into the wrong poses and out of them again.
+        assert_eq!((objects, breaks), (0, 2), "breaks, nothing reported");
+        // Sound poses, people walking: no break, the same objects as without the check.
+        let (objects, breaks) = with_pose_jump("busy-hall", Pose2::new(0.0, 0.0, 0.0), DetectorConfig::default().max_see_through);
+        assert_eq!(breaks, 0);
+        assert_eq!(objects, with_pose_jump("busy-hall", Pose2::new(0.0, 0.0, 0.0), 1.0).0);
     }
 
     #[test]

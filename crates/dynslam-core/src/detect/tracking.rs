@@ -460,6 +460,11 @@ impl Tracker {
         &self.tracks
     }
 
+    /// Drops every live track; ids go on counting, so a later track never reuses one.
+    pub fn forget_tracks(&mut self) {
+        self.tracks.clear();
+    }
+
     /// Stamp of the latest scan, if any: the time the tracks' states are at.
     pub fn last_stamp(&self) -> Option<f64> {
         self.last_stamp
