@@ -2,7 +2,7 @@
 //! 1000 × 1000 grids and the same corner-to-corner queries; plus the navigation map's build
 //! (distance transform and costs), a plan on it, and a frontier search.
 //!
-//!     cargo bench -p dynslam-core --bench astar
+//!     cargo bench -p dynslam-benches --bench astar
 //!
 //! Budget: 20 ms median per query on the cluttered grid, and at least 3 times faster than
 //! `pathfinding` on it. `benches/bench_astar.py` times the same grids through the Python

@@ -1,7 +1,7 @@
 //! Cycle-time budgets of dynamic-object detection: the whole cycle and each stage, on simulated
 //! scans of the busy hall at 720, 1440 and 2880 beams over 360°.
 //!
-//!     cargo bench -p dynslam-core --bench detection
+//!     cargo bench -p dynslam-benches --bench detection
 //!
 //! Budget: a whole default-mode cycle at 1440 points within 0.5 ms on the 2-core CI machine.
 //! `benches/bench_detection.py` times the same scans through the Python binding beside the
