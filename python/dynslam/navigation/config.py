@@ -4,7 +4,11 @@ the navigator."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+
+from dynslam.errors import DynslamError
+from dynslam.io.config import check_config
 
 __all__ = ["NavigationConfig"]
 
@@ -83,7 +87,7 @@ class NavigationConfig:
     #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``).
     #: 0 where every cycle's command acts at once (the simulator: 1.0 there collided more, 15
     #: against 12 in 40 explore runs); the live loop, whose radio passes a velocity about every
-    #: half second, sets 1.0 in its ``LiveConfig.navigation`` default.
+    #: half second, sets 1.0 in its ``LiveConfig.autonomy.navigation`` default.
     avoid_commit_weight: float = 0.0
     #: Whether the velocity check foresees a mover heading for a wall stopping there rather
     #: than walking through it.
@@ -95,3 +99,12 @@ class NavigationConfig:
     plan_speed_berth: float = 0.3
     #: Speed (m/s) assumed, towards the robot, for an object whose track is not confirmed yet.
     unknown_speed: float = 1.0
+
+    def validate(self, source: str = "navigation config", prefix: str = "") -> None:
+        """Raise :class:`DynslamError` naming the first bad parameter (``prefix`` qualifies it:
+        ``"navigation."``): every number finite, the counts whole and >= 0, ``unknown_cost`` a
+        cost in [0, 1], "free" or "lethal"."""
+        check_config(dataclasses.asdict(self), NavigationConfig, source, prefix)
+        cost = self.unknown_cost
+        if isinstance(cost, str) and cost not in ("free", "lethal") or not isinstance(cost, str) and not 0.0 <= cost <= 1.0:
+            raise DynslamError(f"{source}: {prefix}unknown_cost = {cost!r}: expected a cost in [0, 1], 'free' or 'lethal'")
