@@ -28,12 +28,13 @@ GOAL = (2.5, -0.5)
 
 
 def one(run: int, args: argparse.Namespace, key_file: Path) -> dict:
+    from dynslam.live.config import LinkConfig, LiveConfig, OutputsConfig
     from dynslam.live.e2e import run_e2e
 
+    config = LiveConfig(link=LinkConfig(heartbeat_s=args.heartbeat), outputs=OutputsConfig(status=False, print_summary=False))
     r = run_e2e(
         args.world, GOAL, key_file, seed=args.seed + run, loss=args.loss, radio_seed=100 + run,
-        channel=f"bench{run}", watchdog_s=args.watchdog, max_time=args.max_time,
-        heartbeat_s=args.heartbeat, status=False, print_summary=False,
+        channel=f"bench{run}", watchdog_s=args.watchdog, max_time=args.max_time, config=config,
     )
     s = r.live
     sent = s.commands

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dynslam import _core
+from dynslam.autonomy.config import AutonomyConfig
 from dynslam.cli import main
 from dynslam.errors import DynslamError
 from dynslam.geometry import compose
@@ -135,7 +136,7 @@ def test_static_truth_measures_clearance_paths_and_coverage() -> None:
 
 
 def test_closed_loop_reaches_a_goal_among_walking_people_without_collision() -> None:
-    result = run(ClosedLoopConfig(scenario=str(E2E_ROOM), seed=0, mode="goal", goal=(2.5, -0.5), max_time=60.0))
+    result = run(ClosedLoopConfig(AutonomyConfig(mode="goal", goal=(2.5, -0.5)), scenario=str(E2E_ROOM), seed=0, max_time=60.0))
     m = result.metrics
     assert m.goal_reached, m
     assert m.collisions == 0
@@ -150,13 +151,13 @@ def test_closed_loop_reaches_a_goal_among_walking_people_without_collision() -> 
 
 def test_bad_closed_loop_configs_are_errors() -> None:
     with pytest.raises(DynslamError, match="needs a goal"):
-        run(ClosedLoopConfig(mode="goal", goal=None))
+        run(ClosedLoopConfig(AutonomyConfig(mode="goal", goal=None)))
     with pytest.raises(DynslamError, match="max_time"):
         run(ClosedLoopConfig(max_time=float("nan")))
     with pytest.raises(DynslamError, match="mode"):
-        run(ClosedLoopConfig(mode="dance"))  # type: ignore[arg-type]
+        run(ClosedLoopConfig(AutonomyConfig(mode="dance")))  # type: ignore[arg-type]
     with pytest.raises(DynslamError, match="outside the world"):
-        run(ClosedLoopConfig(mode="goal", goal=(1e9, 0.0)))
+        run(ClosedLoopConfig(AutonomyConfig(mode="goal", goal=(1e9, 0.0))))
 
 
 def test_a_goal_far_off_the_map_is_an_error_not_a_huge_map() -> None:
@@ -205,8 +206,8 @@ def test_simulator_clearance_grid_is_exposed() -> None:
 
 
 def test_closed_loop_people_model_is_recorded_and_checked() -> None:
-    m = run(ClosedLoopConfig(scenario=str(E2E_ROOM), seed=1, mode="goal", goal=(2.5, -0.5), max_time=60.0,
-                             people="oblivious")).metrics
+    m = run(ClosedLoopConfig(AutonomyConfig(mode="goal", goal=(2.5, -0.5)), scenario=str(E2E_ROOM), seed=1,
+                             max_time=60.0, people="oblivious")).metrics
     assert m.people == "oblivious" and m.goal_reached
     assert 0 <= m.collisions_at_rest <= m.collisions
     with pytest.raises(DynslamError, match="people"):
@@ -219,8 +220,7 @@ def test_perception_acts_on_the_scan_it_sees_even_with_a_lagged_detector_config(
     from dynslam.sim import iter_scans
 
     simulator = load_simulator("stationary-walker", 0)
-    nav = Navigator(NavigationConfig(), mode="goal", goal=(3.0, 0.0))
-    perception = Perception(nav, np.zeros(3), slam=None, detector=DetectorConfig(lag=3.0), resolution=0.05)
+    perception = Perception(np.zeros(3), slam=None, detector=DetectorConfig(lag=3.0), resolution=0.05, max_free_range=5.0)
     seen = 0
     for scan, _truth in iter_scans(simulator):
         perceived = perception.step(scan, pose=scan.pose)
@@ -259,9 +259,10 @@ def test_the_cycle_records_each_step_and_estimates_the_velocity_from_its_poses()
     from dynslam.perception.detection import DetectorConfig
     from dynslam.sim import iter_scans
 
-    cfg = NavigationConfig()
-    cycle = Cycle(cfg, np.zeros(3), mode="explore", goal=None, slam=None, detector=DetectorConfig(), resolution=0.05)
-    measured = Cycle(cfg, np.zeros(3), mode="explore", goal=None, slam=None, detector=DetectorConfig(), resolution=0.05)
+    config = AutonomyConfig()
+    cfg = config.navigation
+    cycle = Cycle(config, np.zeros(3), slam=False)
+    measured = Cycle(config, np.zeros(3), slam=False)
     history: list[tuple[float, np.ndarray]] = []
     last_map = -math.inf
     for k, (scan, _truth) in enumerate(iter_scans(load_simulator("static-scene", 0))):
@@ -287,6 +288,34 @@ def test_the_cycle_records_each_step_and_estimates_the_velocity_from_its_poses()
         # A velocity the driver measured is the one planned from.
         assert measured.step(scan, scan.stamp, (0.25, -0.5), None, pose=scan.pose).velocity == (0.25, -0.5)
     assert k == 40 and np.hypot(*record.velocity) > 0.1  # the sensor drives through the hall
+
+
+def test_the_cycle_rebuilds_the_navigation_map_every_map_period_and_perception_never_sees_the_navigator() -> None:
+    from dynslam.autonomy import Cycle
+    from dynslam.sim import iter_scans
+
+    cycle = Cycle(AutonomyConfig(navigation=NavigationConfig(map_period=1.0)), np.zeros(3), slam=False)
+    assert not hasattr(cycle.perception, "navigator")
+    given: list[tuple[float, object]] = []
+    set_map = cycle.navigator.set_map
+
+    def spy(grid: object, extra_points=()) -> None:  # noqa: ANN001 - the navigator's signature
+        given.append((stamp, grid))
+        set_map(grid, extra_points)
+
+    cycle.navigator.set_map = spy  # type: ignore[method-assign]
+    stamps, snapshots = [], []
+    for k, (scan, _truth) in enumerate(iter_scans(load_simulator("static-scene", 0))):
+        if k == 45:
+            break
+        stamp = 0.25 * k  # the cycle's clock, not the scan's stamp: the driver's ``now``
+        record = cycle.step(scan, stamp, None, None, pose=scan.pose)
+        stamps.append(stamp)
+        if record.grid is not None:
+            snapshots.append(stamp)
+    # The first cycle, then every 1.0 s of the cycle's clock (every fourth at 0.25 s a cycle).
+    assert [t for t, _ in given] == snapshots == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0]
+    assert all(grid is cycle.grid for _, grid in given)
 
 
 def test_one_collision_monitor_measures_people_as_discs_and_carts_as_boxes() -> None:

@@ -14,6 +14,7 @@ import os
 import signal
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,9 @@ import pytest
 from dynslam.cli.robot import _live_arguments
 from dynslam.devices.radio import Mode, lorasim, write_key_file
 from dynslam.errors import DynslamError
+from dynslam.autonomy.config import AutonomyConfig
 from dynslam.live import LiveConfig, run_live, simplify_path
+from dynslam.live.config import LidarConfig, LinkConfig, OutputsConfig
 from dynslam.live.commander import Commander
 from dynslam.live.e2e import run_e2e
 from dynslam.navigation import NavStep
@@ -32,7 +35,9 @@ from dynslam.sim.robot import SimulatedRobot
 WORLD = Path(__file__).parent / "data" / "e2e-room.toml"
 EMPTY_WORLD = Path(__file__).parent / "data" / "e2e-empty-room.toml"
 GOAL = (2.5, -0.5)
-QUIET = {"status": False, "print_summary": False}
+QUIET = OutputsConfig(status=False, print_summary=False)
+#: The live loop's settings for the end-to-end runs: no status line, no summary printed.
+E2E = {"config": LiveConfig(outputs=QUIET)}
 
 
 @pytest.fixture
@@ -75,7 +80,7 @@ def check_sane(r, loss: float) -> None:
 
 @pytest.mark.e2e
 def test_end_to_end_reaches_the_goal_around_walking_people(key_file: Path) -> None:
-    r = run_e2e(WORLD, GOAL, key_file, seed=0, channel="t-e2e", watchdog_s=2.0, max_time=90.0, **QUIET)
+    r = run_e2e(WORLD, GOAL, key_file, seed=0, channel="t-e2e", watchdog_s=2.0, max_time=90.0, **E2E)
     s = r.live
     assert s.reason == "goal" and s.goal_reached, s.format()
     assert r.reached, f"robot ended {r.goal_error} m from the goal"
@@ -90,7 +95,7 @@ def test_end_to_end_reaches_the_goal_around_walking_people(key_file: Path) -> No
 @pytest.mark.e2e
 def test_end_to_end_with_20_percent_radio_loss(key_file: Path) -> None:
     r = run_e2e(WORLD, GOAL, key_file, seed=1, loss=0.2, radio_seed=7, channel="t-loss", watchdog_s=2.0,
-                max_time=90.0, **QUIET)
+                max_time=90.0, **E2E)
     s = r.live
     assert s.goal_reached and r.reached, s.format()
     assert r.robot["collisions"] == 0
@@ -111,7 +116,7 @@ def test_stop_event_mid_run_stops_the_robot_before_returning(key_file: Path) -> 
         stop.set()
 
     r = run_e2e(WORLD, GOAL, key_file, channel="t-stop", watchdog_s=2.0, max_time=30.0, stop_event=stop,
-                during=during, **QUIET)
+                during=during, **E2E)
     s = r.live
     assert seen["moving"]
     assert s.reason == "stopped" and s.stop_acked
@@ -132,7 +137,7 @@ def test_ctrl_c_mid_run_stops_the_robot_first(key_file: Path) -> None:
             os.kill(os.getpid(), signal.SIGINT)
 
     try:
-        r = run_e2e(WORLD, GOAL, key_file, channel="t-sigint", watchdog_s=2.0, max_time=30.0, during=during, **QUIET)
+        r = run_e2e(WORLD, GOAL, key_file, channel="t-sigint", watchdog_s=2.0, max_time=30.0, during=during, **E2E)
     finally:
         signal.signal(signal.SIGINT, previous)
     s = r.live
@@ -158,7 +163,7 @@ def test_tcp_drops_mid_frame_and_mid_stream_are_survived(key_file: Path) -> None
         notes["partial"] = list(emu.partial_counts)
 
     r = run_e2e(WORLD, GOAL, key_file, seed=2, channel="t-tcp", watchdog_s=2.0, max_time=90.0, during=during,
-                **QUIET)
+                **E2E)
     s = r.live
     assert s.goal_reached and r.reached, s.format()
     assert r.robot["lidar_connections"] == 3 and s.reconnects == 2 and s.connection_losses == 2
@@ -197,7 +202,7 @@ def test_radio_silence_the_robot_stops_within_its_watchdog(key_file: Path) -> No
     # Nobody in the room: the planner never stops for a person, so the frames on the air when the
     # radio falls silent are motion commands and only the watchdog can stop the robot.
     r = run_e2e(EMPTY_WORLD, GOAL, key_file, channel="t-silence", watchdog_s=watchdog, max_time=30.0, stop_event=stop,
-                during=during, heartbeat_s=watchdog / 3, stop_timeout=1.0, **QUIET)
+                during=during, config=LiveConfig(link=LinkConfig(heartbeat_s=watchdog / 3), stop_timeout=1.0, outputs=QUIET))
     assert "silence" in notes, "the robot never drove"
     truth = r.truth
     last_heard = notes["last_heard"]
@@ -223,8 +228,8 @@ def test_a_live_run_records_its_scans_and_writes_its_map(key_file: Path, tmp_pat
     from dynslam.io.datasets import CarmenDataset
 
     log_path, prefix = tmp_path / "run.log.gz", tmp_path / "maps" / "room"
-    r = run_e2e(WORLD, GOAL, key_file, channel="t-record", watchdog_s=2.0, max_time=4.0, record_path=log_path,
-                map_prefix=prefix, **QUIET)
+    r = run_e2e(WORLD, GOAL, key_file, channel="t-record", watchdog_s=2.0, max_time=4.0,
+                config=LiveConfig(outputs=replace(QUIET, record_path=log_path, map_prefix=prefix)))
     s = r.live
     assert s.reason == "max_time" and s.record_error is None
     assert s.recorded_scans == s.cycles > 20
@@ -520,19 +525,23 @@ def test_command_line_arguments(key_file: Path) -> None:
 
 @pytest.mark.parametrize("bad", [math.nan, -0.1, math.inf])
 def test_a_bad_stale_stop_change_is_an_error_naming_it(key_file: Path, bad: float) -> None:
-    cfg = LiveConfig(radio_url="lorasim://t-bad?side=host", key_file=key_file, goal=(1.0, 1.0), stale_stop_change=bad,
-                     **QUIET)
+    cfg = LiveConfig(link=LinkConfig(radio_url="lorasim://t-bad?side=host", key_file=key_file),
+                     autonomy=AutonomyConfig(mode="goal", goal=(1.0, 1.0)), stale_stop_change=bad, outputs=QUIET)
     with pytest.raises(DynslamError, match="stale_stop_change"):
         run_live(cfg)
 
 
 def test_unreachable_lidar_ends_the_run_with_an_error(key_file: Path) -> None:
     lorasim.reset("t-nolidar")
-    cfg = LiveConfig(lidar_host="127.0.0.1", lidar_port=1, radio_url="lorasim://t-nolidar?side=host",
-                     key_file=key_file, goal=(1.0, 1.0), connect_timeout=0.2, stop_timeout=0.3, **QUIET)
+    cfg = LiveConfig(lidar=LidarConfig(host="127.0.0.1", port=1, connect_timeout=0.2),
+                     link=LinkConfig(radio_url="lorasim://t-nolidar?side=host", key_file=key_file),
+                     autonomy=AutonomyConfig(mode="goal", goal=(1.0, 1.0)), stop_timeout=0.3, outputs=QUIET)
     s = run_live(cfg)
     assert s.reason == "error" and "lidar" in (s.error or "") and not s.stop_acked
     lorasim.reset("t-nolidar")
+    # Even a failed run's summary holds the settings it ran with, and they read back as such.
+    again = LiveConfig.from_dict(s.config)
+    assert again.to_dict() == cfg.to_dict() and again.lidar.port == 1 and again.autonomy.goal == (1.0, 1.0)
 
 
 def test_a_lidar_port_out_of_range_is_refused_before_anything_starts() -> None:

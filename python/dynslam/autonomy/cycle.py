@@ -1,6 +1,7 @@
 """One autonomy cycle, the same for both drivers (:func:`dynslam.sim.closed_loop.run` and
 :func:`dynslam.live.run_live`): scan -> pose (SLAM, or given) -> objects -> occupancy without the
-dynamic returns -> the navigation map every ``map_period`` -> plan -> velocity check.
+dynamic returns -> the navigation map every ``map_period`` -> plan -> velocity check. The cycle,
+not perception, decides when the navigation map is rebuilt.
 
 A driver hands :meth:`Cycle.step` the scan, what it measured of the robot's velocity and what
 the robot is executing, and gets the :class:`~dynslam.records.CycleRecord` of the cycle back;
@@ -9,17 +10,18 @@ it turns the decided velocity into a command (the simulator, the radio) itself.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
-from typing import Literal, Sequence
+from typing import Sequence
 
 import numpy as np
 
+from dynslam.autonomy.config import AutonomyConfig
 from dynslam.autonomy.perception import Perception
 from dynslam.geometry import pose_tuple
 from dynslam.io.datasets import Scan
-from dynslam.navigation import NavigationConfig, Navigator, NavStep
-from dynslam.perception.detection import DetectorConfig
+from dynslam.navigation import Navigator, NavStep
 from dynslam.perception.slam import Slam
 from dynslam.records import CycleRecord, GridSnapshot, ObjectRecord
 
@@ -28,26 +30,28 @@ __all__ = ["Cycle"]
 
 class Cycle:
     """The autonomy of one robot: its :class:`Perception` and :class:`Navigator`, stepped once
-    a scan. ``start`` is the laser's world pose at the first scan (SLAM's poses are composed
-    onto it); ``slam`` None takes the pose each :meth:`step` is given."""
+    a scan, as ``config`` (validated here) sets them. ``start`` is the laser's world pose at the
+    first scan (SLAM's poses are composed onto it); ``slam`` False runs no SLAM and takes the
+    pose each :meth:`step` is given."""
 
-    def __init__(
-        self,
-        navigation: NavigationConfig,
-        start: Sequence[float] | np.ndarray,
-        *,
-        mode: Literal["explore", "goal"],
-        goal: tuple[float, float] | None,
-        slam: Slam | None,
-        detector: DetectorConfig,
-        resolution: float,
-    ) -> None:
-        self.navigator = Navigator(navigation, mode=mode, goal=goal)
+    def __init__(self, config: AutonomyConfig, start: Sequence[float] | np.ndarray, *, slam: bool = True) -> None:
+        config.validate()
+        self.config = config
+        nav = config.navigation
+        goal = None if config.goal is None else (float(config.goal[0]), float(config.goal[1]))
+        self.navigator = Navigator(nav, mode=config.mode, goal=goal)
         self.perception = Perception(
-            self.navigator, np.asarray(start, dtype=np.float64), slam=slam, detector=detector, resolution=resolution
+            np.asarray(start, dtype=np.float64),
+            # The cycle builds its grid as it goes: SLAM need not keep the scans for a map.
+            slam=Slam(config.slam, keep_scans=False) if slam else None,
+            detector=config.detector,
+            resolution=config.resolution,
+            max_free_range=nav.sensor_range + 1.0,
         )
         #: The occupancy grid the robot builds (dynamic returns left out).
         self.grid = self.perception.grid
+        # When the navigator's map was last rebuilt from the grid (the cycle's clock).
+        self._last_map = -math.inf
         self._index = 0
         self._decision: NavStep | None = None
         # (stamp, pose) of the last scans: the velocity where nothing measures it.
@@ -80,6 +84,13 @@ class Cycle:
         cfg = self.navigator.config
         t0 = time.perf_counter()
         seen = self.perception.step(scan, odometry=odometry, pose=pose)
+        # The navigation map is rebuilt every map_period, not every scan: rebuilding it (padding,
+        # inflation over the whole grid) every cycle would cost each cycle that much, and the
+        # static map changes little within half a second; the objects enter it every step.
+        map_rebuilt = now - self._last_map >= cfg.map_period
+        if map_rebuilt:
+            self.navigator.set_map(self.grid)
+            self._last_map = now
         self._poses.append((now, seen.pose.copy()))
         if measured_velocity is None:
             t_old, p_old = self._poses[0]
@@ -105,7 +116,7 @@ class Cycle:
             evasive=step.evasive,
             goal=self.navigator.goal,
             command=(float(step.velocity[0]), float(step.velocity[1]), 0.0),
-            grid=GridSnapshot(grid.classify(), grid.origin, grid.resolution) if seen.map_rebuilt else None,
+            grid=GridSnapshot(grid.classify(), grid.origin, grid.resolution) if map_rebuilt else None,
             cycle_ms=elapsed_ms,
             robot_radius=cfg.robot_radius,
             velocity=(float(velocity[0]), float(velocity[1])),

@@ -1,6 +1,7 @@
 """The perception half of a cycle, shared by the simulator's closed loop and the live robot:
 scan -> pose (SLAM, or given) -> detection and tracking -> occupancy grid without the dynamic
-returns -> the navigator's map, rebuilt every ``map_period`` seconds.
+returns. What is done with it (the navigation map, the plan) is the
+:class:`~dynslam.autonomy.cycle.Cycle`'s.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ from dynslam import _core
 from dynslam.errors import DynslamError
 from dynslam.geometry import compose
 from dynslam.io.datasets import Scan
-from dynslam.navigation import Navigator
 from dynslam.perception.detection import Detector, DetectorConfig, DynamicObject
 from dynslam.perception.occupancy import dynamic_mask
 from dynslam.perception.slam import Slam
@@ -34,28 +34,25 @@ class Perceived:
     dynamic: np.ndarray
     #: The tracker's live tracks, by id.
     tracks: dict[int, dict[str, Any]]
-    #: Whether the navigator's map was rebuilt from the grid in this cycle.
-    map_rebuilt: bool
 
 
 class Perception:
-    """SLAM (optional), the detector, the occupancy grid and the navigator's map of one robot.
+    """SLAM (optional), the detector and the occupancy grid of one robot.
 
     ``start`` is the laser's pose in the world frame at the first scan; SLAM's poses (the first
-    scan at [0 0 0]) are composed onto it.
+    scan at [0 0 0]) are composed onto it. A beam carves free cells up to ``max_free_range``
+    (m) at most.
     """
 
     def __init__(
         self,
-        navigator: Navigator,
         start: np.ndarray,
         *,
         slam: Slam | None,
         detector: DetectorConfig,
         resolution: float,
+        max_free_range: float,
     ) -> None:
-        cfg = navigator.config
-        self.navigator = navigator
         self.start = np.asarray(start, dtype=np.float64)
         self.slam = slam
         # The robot acts on what it sees now: no lag waiting for later scans to decide objects.
@@ -63,12 +60,11 @@ class Perception:
         # predictions, and continued objects held passages shut (explore seed 3002: coverage
         # 0.992 without, 0.952 with).
         self.detector = Detector(replace(detector, lag=0.0, continue_gate=0.0))
-        self.grid = _core.OccupancyGrid(resolution, max_free_range=cfg.sensor_range + 1.0)
-        self._last_map = -np.inf
+        self.grid = _core.OccupancyGrid(resolution, max_free_range=max_free_range)
 
     def step(self, scan: Scan, *, odometry: np.ndarray | None = None, pose: np.ndarray | None = None) -> Perceived:
         """One scan: its world pose from SLAM (or ``pose`` when there is no SLAM), its dynamic
-        objects, the grid updated without them, and the navigator's map when it is due."""
+        objects, and the grid updated without them."""
         if self.slam is not None:
             pose = compose(self.start, self.slam.update(scan, odometry=odometry))
         elif pose is None:
@@ -83,9 +79,5 @@ class Perception:
         self.grid.integrate(
             ranges, scan.angles, [float(v) for v in pose], scan.range_min, scan.range_max, exclude=dynamic
         )
-        map_rebuilt = scan.stamp - self._last_map >= self.navigator.config.map_period
-        if map_rebuilt:
-            self.navigator.set_map(self.grid)
-            self._last_map = scan.stamp
         tracks = {t["id"]: t for t in self.detector.tracks()}
-        return Perceived(pose, objects, dynamic, tracks, map_rebuilt)
+        return Perceived(pose, objects, dynamic, tracks)

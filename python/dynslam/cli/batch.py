@@ -18,6 +18,7 @@ A spec (TOML) names what to run::
 
     [grid]                                    # every combination is run with every input
     "detector.lag" = [0.0, 3.0]
+    "run.autonomy.navigation.max_speed" = [0.6, 0.8]  # run.*: ClosedLoopConfig's, dotted into its tables
 
 Each (input, command, setting) is one task. Tasks run on Ray (the ``dynslam[scale]`` extra): on
 all local cores by default, on a cluster with ``address`` (``RAY_ADDRESS``); ``serial=True``
@@ -221,11 +222,7 @@ def _detector_config(params: dict[str, Any], source: str) -> Any:
     data: dict[str, Any] = {}
     for key, value in params.items():
         if key.startswith("detector."):
-            *tables, name = key.removeprefix("detector.").split(".")
-            target = data
-            for table in tables:
-                target = target.setdefault(table, {})
-            target[name] = value
+            _set_dotted(data, key.removeprefix("detector."), value)
     return DetectorConfig.from_dict(data, source)
 
 
@@ -293,19 +290,32 @@ def _slam(task: Task) -> dict[str, Any]:
 def _closed_loop(task: Task) -> dict[str, Any]:
     from dynslam.sim.closed_loop import ClosedLoopConfig, run
 
-    run_settings = {k.removeprefix("run."): v for k, v in task.params.items() if k.startswith("run.")}
+    # run.* keys are the ClosedLoopConfig's, dotted into its tables ("run.autonomy.resolution",
+    # "run.autonomy.navigation.max_speed"); the detector's come from detector.*.
+    data: dict[str, Any] = {}
+    for key, value in task.params.items():
+        if key.startswith("run."):
+            _set_dotted(data, key.removeprefix("run."), value)
     goal = task.params.get("goal")
-    config = ClosedLoopConfig(
+    autonomy = data.setdefault("autonomy", {})
+    autonomy["mode"] = "goal" if task.command == "navigate" else "explore"
+    autonomy["goal"] = None if goal is None else [float(goal[0]), float(goal[1])]
+    autonomy["detector"] = _detector_config(task.params, task.key()).to_dict()
+    data.update(
         scenario=task.input,
         seed=int(task.params["seed"]),
-        mode="goal" if task.command == "navigate" else "explore",
-        goal=None if goal is None else (float(goal[0]), float(goal[1])),
-        detector=_detector_config(task.params, task.key()),
         **{k: task.params[k] for k in ("max_time", "people") if k in task.params},
-        **run_settings,
     )
-    metrics = run(config).metrics.to_dict()
+    metrics = run(ClosedLoopConfig.from_dict(data, task.key())).metrics.to_dict()
     return {k: v for k, v in metrics.items() if k not in ("scenario", "seed", "mode")}
+
+
+def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    """``data[a][b] = value`` for ``key`` "a.b"."""
+    *tables, name = key.split(".")
+    for table in tables:
+        data = data.setdefault(table, {})
+    data[name] = value
 
 
 # --------------------------------------------------------------------------------------------

@@ -101,33 +101,43 @@ def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
 
 
 def _live_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``dynslam live``."""
+    """Options of ``dynslam live``; their defaults are :class:`~dynslam.live.LiveConfig`'s."""
+    from dynslam.live.config import LiveConfig
+
+    defaults = LiveConfig()
     parser.add_argument("--lidar", required=True, metavar="HOST:PORT", help="the LD-OEM's address, e.g. 192.168.1.10:49152")
     parser.add_argument("--radio", required=True, metavar="URL", help="the modem: serial device or pyserial URL (lorasim://... for the simulated modem)")
-    parser.add_argument("--baudrate", type=int, default=9600, help="modem UART speed (default 9600)")
-    parser.add_argument("--key-file", type=Path, default=None, help="link key file (mode 0600); default $DYNSLAM_LORA_KEY(_FILE)")
+    parser.add_argument("--baudrate", type=int, default=defaults.link.baudrate, help="modem UART speed")
+    parser.add_argument("--key-file", type=Path, default=defaults.link.key_file, help="link key file (mode 0600); default $DYNSLAM_LORA_KEY(_FILE)")
     target = parser.add_mutually_exclusive_group(required=True)
     target.add_argument("--goal", metavar="X,Y", help="drive to this point (world frame, metres)")
     target.add_argument("--explore", action="store_true", help="explore until no frontier is reachable")
-    parser.add_argument("--start", default="0,0,0", metavar="X,Y,THETA", help="the lidar's pose in the world frame at the start (default 0,0,0)")
-    parser.add_argument("--motor-hz", type=int, default=None, help="lidar motor speed (default: the device's setting)")
-    parser.add_argument("--heartbeat", type=float, default=0.65, help="heartbeat period in seconds (at most a third of the robot's watchdog)")
-    parser.add_argument("--max-time", type=float, default=None, help="end after this many seconds")
+    parser.add_argument("--start", default=",".join(f"{v:g}" for v in defaults.start), metavar="X,Y,THETA",
+                        help="the lidar's pose in the world frame at the start")
+    parser.add_argument("--motor-hz", type=int, default=defaults.lidar.motor_hz, help="lidar motor speed (default: the device's setting)")
+    parser.add_argument("--heartbeat", type=float, default=defaults.link.heartbeat_s,
+                        help="heartbeat period in seconds (at most a third of the robot's watchdog)")
+    parser.add_argument("--max-time", type=float, default=defaults.max_time, help="end after this many seconds")
     parser.add_argument("--no-finish", action="store_true", help="keep running when the goal is reached")
-    parser.add_argument("--record", type=Path, default=None, metavar="LOG",
+    parser.add_argument("--record", type=Path, default=defaults.outputs.record_path, metavar="LOG",
                         help="stream the scans with their pose estimates to this CARMEN log (.gz: compressed)")
-    parser.add_argument("--map", type=Path, default=None, metavar="PREFIX",
+    parser.add_argument("--map", type=Path, default=defaults.outputs.map_prefix, metavar="PREFIX",
                         help="write the map at the end: PREFIX.pgm + .yaml (ROS), .xml (IEEE 1873), .png")
-    parser.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd", help="record to this rerun file")
+    parser.add_argument("--rerun", type=Path, default=defaults.outputs.rerun_path, metavar="FILE.rrd", help="record to this rerun file")
     parser.add_argument("--spawn", action="store_true", help="open the rerun viewer (live)")
-    parser.add_argument("--status-interval", type=float, default=5.0, help="seconds between status lines when not on a terminal")
+    parser.add_argument("--status-interval", type=float, default=defaults.outputs.status_interval,
+                        help="seconds between status lines when not on a terminal")
     # Not --json: elsewhere that switches what a command prints.
-    parser.add_argument("--summary", type=Path, default=None, metavar="FILE.json", help="write the run's summary as JSON to this file")
+    parser.add_argument("--summary", type=Path, default=None, metavar="FILE.json",
+                        help="write the run's summary as JSON to this file, with the config it ran with "
+                        "(its \"config\": dynslam.live.LiveConfig.from_dict reads it back)")
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
     """``dynslam live``: 0 when the run ended as asked (goal reached, explored, interrupted),
     1 when the lidar was lost or the loop failed, 2 when the final stop was not acknowledged."""
+    from dataclasses import replace
+
     from dynslam.io.outputs import check_outputs, write_text
     from dynslam.live import LiveConfig, run_live
 
@@ -135,25 +145,20 @@ def _cmd_live(args: argparse.Namespace) -> int:
     check_outputs([args.summary])
     host, port = _host_port(args.lidar)
     goal = None if args.goal is None else _floats(args.goal, 2, "--goal")
-    start = _floats(args.start, 3, "--start")
-    config = LiveConfig(
-        lidar_host=host,
-        lidar_port=port,
-        radio_url=args.radio,
-        baudrate=args.baudrate,
-        key_file=args.key_file,
-        mode="explore" if args.explore else "goal",
-        goal=goal,  # type: ignore[arg-type]
-        start=start,  # type: ignore[arg-type]
-        motor_hz=args.motor_hz,
-        heartbeat_s=args.heartbeat,
+    x, y, theta = _floats(args.start, 3, "--start")
+    defaults = LiveConfig()
+    config = replace(
+        defaults,
+        autonomy=replace(defaults.autonomy, mode="explore" if args.explore else "goal",
+                         goal=None if goal is None else (goal[0], goal[1])),
+        start=(x, y, theta),
+        lidar=replace(defaults.lidar, host=host, port=port, motor_hz=args.motor_hz),
+        link=replace(defaults.link, radio_url=args.radio, baudrate=args.baudrate, key_file=args.key_file,
+                     heartbeat_s=args.heartbeat),
         max_time=args.max_time,
         finish_on_goal=not args.no_finish,
-        record_path=args.record,
-        map_prefix=args.map,
-        rerun_path=args.rerun,
-        rerun_spawn=args.spawn,
-        status_interval=args.status_interval,
+        outputs=replace(defaults.outputs, record_path=args.record, map_prefix=args.map, rerun_path=args.rerun,
+                        rerun_spawn=args.spawn, status_interval=args.status_interval),
     )
     summary = run_live(config)
     if args.summary is not None:

@@ -7,7 +7,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from dynslam.cli.common import Commands, UsageError
 from dynslam.errors import DynslamError
@@ -42,20 +42,23 @@ def add_commands(sub: Commands) -> None:
         help="explore a simulated hall while people walk through it: demo.rrd, summary.png, a table "
         "and a JSON line",
     )
-    _closed_loop_arguments(p, 240.0)
+    _closed_loop_arguments(p, None)
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("navigate", help="drive to a goal in a simulated scenario among walking people")
+    # The goal across demo-hall, the default scenario, and a shorter time cap than exploring's.
     p.add_argument("--goal", default="8,-6", help="goal X,Y in metres, world frame; exit status 1 if not reached")
     _closed_loop_arguments(p, 150.0)
     p.set_defaults(func=_cmd_navigate)
 
 
-def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] | None) -> int:
-    """One closed-loop run with the rerun recording, the summary picture, the table and the
-    JSON summary line."""
+def _closed_loop(args: argparse.Namespace, mode: Literal["goal", "explore"], goal: tuple[float, float] | None) -> int:
+    """One closed-loop run with the rerun recording, the summary picture, the config it ran with
+    (``config.json``, which ``ClosedLoopConfig.read`` reads back), the table and the JSON summary
+    line."""
     import math
     import time
+    from dataclasses import replace
 
     from tqdm import tqdm
 
@@ -63,17 +66,21 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
     from dynslam.viz.rerun import NullVisualizer, RerunVisualizer
     from dynslam.viz.summary import format_summary_table, write_summary_png
 
-    config = ClosedLoopConfig(
+    defaults = ClosedLoopConfig()
+    config = replace(
+        defaults,
+        autonomy=replace(defaults.autonomy, mode=mode, goal=goal),
         scenario=args.scenario,
         seed=args.seed,
-        mode=mode,  # type: ignore[arg-type]
-        goal=goal,
         max_time=args.max_time,
         use_slam=not args.true_poses,
         people=args.people,
     )
+    config.validate()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    # Written before the run, so that a run that fails can be run again as it was.
+    written = config.write(out / "config.json")
     rrd = None if args.no_rerun else out / f"{args.name}.rrd"
     viz: Any = NullVisualizer()
     if not args.no_rerun or args.spawn:
@@ -115,13 +122,19 @@ def _closed_loop(args: argparse.Namespace, mode: str, goal: tuple[float, float] 
         print(f"recording: {rrd}")
     if png is not None:
         print(f"picture:   {png}")
+    print(f"config:    {written}")
     # The last line, as every command's: one JSON object (NaN, which JSON has not, as null).
     def finite(v: Any) -> Any:
         if isinstance(v, dict):
             return {k: finite(x) for k, x in v.items()}
         return None if isinstance(v, float) and not math.isfinite(v) else v
 
-    line = {**finite(metrics), "recording": None if rrd is None else str(rrd), "picture": None if png is None else str(png)}
+    line = {
+        **finite(metrics),
+        "recording": None if rrd is None else str(rrd),
+        "picture": None if png is None else str(png),
+        "config": str(written),
+    }
     print(json.dumps(line, allow_nan=False))
     # navigate: a goal not reached is a result below its bar.
     return 1 if mode == "goal" and not result.metrics.goal_reached else 0
@@ -225,19 +238,26 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
     return _closed_loop(args, "goal", (x, y))
 
 
-def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float) -> None:
-    p.add_argument("--scenario", default="demo-hall", help="built-in scenario or world file")
-    p.add_argument("--seed", type=int, default=0, help="seed of the people's paths and the noise")
+def _closed_loop_arguments(p: argparse.ArgumentParser, max_time: float | None) -> None:
+    """The options of a closed-loop run; their defaults are
+    :class:`~dynslam.sim.closed_loop.ClosedLoopConfig`'s (``max_time`` None: its too)."""
+    from dynslam.sim.closed_loop import ClosedLoopConfig
+
+    defaults = ClosedLoopConfig()
+    p.add_argument("--scenario", default=defaults.scenario, help="built-in scenario or world file")
+    p.add_argument("--seed", type=int, default=defaults.seed, help="seed of the people's paths and the noise")
     # As sim: a run's files in one ignored folder, not loose in the current one (a repository).
-    p.add_argument("--out", type=Path, default=Path("dynslam-out"), help="folder for the .rrd and summary.png")
-    p.add_argument("--max-time", type=float, default=max_time, help="simulated seconds at most")
+    p.add_argument("--out", type=Path, default=Path("dynslam-out"), help="folder for the .rrd, summary.png and config.json")
+    p.add_argument("--max-time", type=float, default=defaults.max_time if max_time is None else max_time,
+                   help="simulated seconds at most")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
     p.add_argument("--no-rerun", action="store_true", help="no .rrd recording")
     p.add_argument("--true-poses", action="store_true", help="the simulator's poses instead of SLAM")
     p.add_argument(
         "--people",
         choices=("yielding", "oblivious"),
-        default="yielding",
-        help="people and carts give way to the robot as in a working hall (default), or walk through it (worst case)",
+        default=defaults.people,
+        help="people and carts give way to the robot as in a working hall (yielding), or walk through it "
+        "(oblivious: the worst case)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,12 +55,14 @@ def run_e2e(
     during: Any = None,
     goal_tolerance: float | None = None,
     people: str = "yielding",
-    **live_options: Any,
+    config: LiveConfig | None = None,
 ) -> E2EResult:
     """The live loop against a :class:`SimulatedRobot` in this process: the lidar over TCP on
     127.0.0.1, the commands over the simulated modem ``lorasim://channel`` with ``loss`` on
-    both sides; ``people`` as for :class:`SimulatedRobot`. ``during(robot)`` runs in a thread alongside (fault injection);
-    ``live_options`` go to :class:`dynslam.live.LiveConfig`."""
+    both sides; ``people`` as for :class:`SimulatedRobot`. ``during(robot)`` runs in a thread
+    alongside (fault injection). ``config`` holds the other settings of the live loop (default
+    :class:`~dynslam.live.LiveConfig`'s); the lidar's address, the modem, the key, the goal, the
+    start and ``max_time`` are this run's."""
     lorasim.reset(channel)
     key = load_key(key_file)
     opts = f"&loss={loss}" if loss else ""
@@ -72,11 +74,14 @@ def run_e2e(
     robot.start()
     helper = None
     try:
-        config = LiveConfig(
-            lidar_host="127.0.0.1", lidar_port=robot.lidar_port,
-            radio_url=f"lorasim://{channel}?side=host{opts}&seed={radio_seed}", key_file=key_file,
-            mode="goal", goal=(float(goal[0]), float(goal[1])), start=robot.start_pose,
-            max_time=max_time, **live_options,
+        base = config or LiveConfig()
+        config = replace(
+            base,
+            autonomy=replace(base.autonomy, mode="goal", goal=(float(goal[0]), float(goal[1]))),
+            start=robot.start_pose,
+            lidar=replace(base.lidar, host="127.0.0.1", port=robot.lidar_port),
+            link=replace(base.link, radio_url=f"lorasim://{channel}?side=host{opts}&seed={radio_seed}", key_file=key_file),
+            max_time=max_time,
         )
         if during is not None:
             helper = threading.Thread(target=during, args=(robot,), name="e2e-during", daemon=True)
@@ -87,6 +92,6 @@ def run_e2e(
         if helper is not None:
             helper.join(5.0)
         lorasim.reset(channel)
-    tol = config.navigation.goal_tolerance if goal_tolerance is None else goal_tolerance
+    tol = config.autonomy.navigation.goal_tolerance if goal_tolerance is None else goal_tolerance
     err = math.dist(robot.pose[:2], goal)
     return E2EResult(summary, robot.summary(), err <= tol, err, time.monotonic() - t0, robot.truth.array())

@@ -77,57 +77,46 @@ def run_live(
     from dynslam.devices.lidar.protocol import LidarConnectionError, LidarError
     from dynslam.devices.radio import CommandLink, DutyCycleBudget, DutyCycleExceeded, LinkError, load_key
     import dynslam.devices.radio  # noqa: F401 - registers lorasim://
-    from dynslam.perception.slam import Slam
     from dynslam.records import GridSnapshot, RunRecord
 
     cfg = config
-    nav_cfg = cfg.navigation
-    if cfg.mode not in ("goal", "explore"):
-        raise DynslamError(f"mode must be 'goal' or 'explore', got {cfg.mode!r}")
-    if cfg.mode == "goal" and cfg.goal is None:
-        raise DynslamError("mode 'goal' needs a goal (x, y)")
-    goal = None if cfg.goal is None else (float(cfg.goal[0]), float(cfg.goal[1]))
-    if goal is not None and not all(math.isfinite(v) for v in goal):
-        raise DynslamError(f"goal must be finite, got {cfg.goal}")
-    if cfg.stale_stop_change is not None and not (math.isfinite(cfg.stale_stop_change) and cfg.stale_stop_change >= 0):
-        raise DynslamError(f"stale_stop_change must be None or a finite speed >= 0 (m/s), got {cfg.stale_stop_change}")
-    if not 1 <= cfg.max_waypoints <= 9 * 256:
-        raise DynslamError(f"max_waypoints must be 1..2304, got {cfg.max_waypoints}")
+    # Before anything starts: a bad setting must not leave the radio link running.
+    cfg.validate()
+    lidar, radio, outputs = cfg.lidar, cfg.link, cfg.outputs
+    nav_cfg = cfg.autonomy.navigation
+    goal = None if cfg.autonomy.goal is None else (float(cfg.autonomy.goal[0]), float(cfg.autonomy.goal[1]))
     stop_event = stop_event or threading.Event()
-    key = load_key(cfg.key_file)
+    key = load_key(radio.key_file)
     start = np.array(cfg.start, dtype=np.float64)
 
-    summary = LiveSummary()
-    status = StatusLine(sys.stderr if status_stream is None else status_stream, cfg.status_interval) \
-        if cfg.status else StatusLine(None, 1.0)
+    summary = LiveSummary(config=cfg.to_dict())
+    status = StatusLine(sys.stderr if status_stream is None else status_stream, outputs.status_interval) \
+        if outputs.status else StatusLine(None, 1.0)
 
-    recorder = None if cfg.record_path is None else Recorder(cfg.record_path)
+    recorder = None if outputs.record_path is None else Recorder(outputs.record_path)
     viz: Any = None
-    if cfg.rerun_path is not None or cfg.rerun_spawn:
+    if outputs.rerun_path is not None or outputs.rerun_spawn:
         from dynslam.viz.rerun import RerunVisualizer
 
-        viz = RerunVisualizer(path=cfg.rerun_path, spawn=cfg.rerun_spawn, app_id="dynslam-live")
-        viz.begin(f"dynslam live: {cfg.lidar_host}:{cfg.lidar_port}", None)
+        viz = RerunVisualizer(path=outputs.rerun_path, spawn=outputs.rerun_spawn, app_id="dynslam-live")
+        viz.begin(f"dynslam live: {lidar.host}:{lidar.port}", None)
 
-    port = serial.serial_for_url(cfg.radio_url, baudrate=cfg.baudrate, timeout=0)
+    port = serial.serial_for_url(radio.radio_url, baudrate=radio.baudrate, timeout=0)
     link = CommandLink(
-        port, key, retries=cfg.retries, heartbeat_s=cfg.heartbeat_s,
-        budget=DutyCycleBudget(cfg.duty_cycle, 3600.0), sf=cfg.sf, bw_hz=cfg.bw_hz,
-        baudrate=cfg.baudrate,
+        port, key, retries=radio.retries, heartbeat_s=radio.heartbeat_s,
+        budget=DutyCycleBudget(radio.duty_cycle, 3600.0), sf=radio.sf, bw_hz=radio.bw_hz,
+        baudrate=radio.baudrate,
     )
     link.start()
     commander = Commander(link, cfg)
     client = LdOemClient(
-        cfg.lidar_host, cfg.lidar_port, connect_timeout=cfg.connect_timeout,
-        reply_timeout=cfg.reply_timeout, stream_timeout=cfg.stream_timeout,
-        backoff_initial=cfg.backoff_initial, backoff_max=cfg.backoff_max,
-        range_min=cfg.range_min, range_max=cfg.range_max,
+        lidar.host, lidar.port, connect_timeout=lidar.connect_timeout,
+        reply_timeout=lidar.reply_timeout, stream_timeout=lidar.stream_timeout,
+        backoff_initial=lidar.backoff_initial, backoff_max=lidar.backoff_max,
+        range_min=lidar.range_min, range_max=lidar.range_max,
     )
 
-    cycle = Cycle(
-        nav_cfg, start, mode=cfg.mode, goal=goal, slam=Slam(keep_scans=False), detector=cfg.detector,
-        resolution=cfg.resolution,
-    )
+    cycle = Cycle(cfg.autonomy, start)
     navigator, grid = cycle.navigator, cycle.grid
 
     t_start = time.monotonic()
@@ -141,7 +130,7 @@ def run_live(
         """Stops a blind robot; wakes the reader when asked to stop during a lidar outage."""
         while not done.wait(0.05):
             quiet = time.monotonic() - last_scan[0]
-            if quiet > cfg.scan_timeout and commander.halt("no scans"):
+            if quiet > lidar.scan_timeout and commander.halt("no scans"):
                 summary.lidar_stops += 1
                 log.warning("no scan for %.1f s: robot stopped", quiet)
             if stop_event.is_set() and quiet > 0.3:
@@ -179,9 +168,9 @@ def run_live(
     try:
         try:
             client.connect()
-            client.start_streaming(cfg.motor_hz)
+            client.start_streaming(lidar.motor_hz)
         except (LidarError, OSError) as e:
-            raise DynslamError(f"lidar {cfg.lidar_host}:{cfg.lidar_port}: {e}") from e
+            raise DynslamError(f"lidar {lidar.host}:{lidar.port}: {e}") from e
         supervisor.start()
         summary.reason = "stopped"
         for scan in client.scans():
@@ -207,7 +196,7 @@ def run_live(
             delay_min = min(delay_min, delay)
             lag = delay - delay_min
             state["lag"] = lag
-            if lag > cfg.max_lag:
+            if lag > lidar.max_lag:
                 summary.scans_skipped += 1
                 last_stamp, last_mono = s_t, mono
                 continue
@@ -354,8 +343,8 @@ def run_live(
     if cycle_ms:
         summary.ms_per_cycle = float(np.mean(cycle_ms))
         summary.ms_per_cycle_p95 = float(np.percentile(cycle_ms, 95))
-    if cfg.map_prefix is not None:
-        summary.map_files = write_map(Path(cfg.map_prefix), grid)
+    if outputs.map_prefix is not None:
+        summary.map_files = write_map(Path(outputs.map_prefix), grid)
     if viz is not None:
         try:
             viz.finish(
@@ -368,12 +357,13 @@ def run_live(
                     object_tracks=np.zeros(0, dtype=np.int64),
                     goals=list(navigator.goal_history),
                     stops=list(navigator.stop_points),
-                    metrics=summary.to_dict(),
+                    # The settings are in the summary file, not in the viewer's text.
+                    metrics={k: v for k, v in summary.to_dict().items() if k != "config"},
                     title="dynslam live",
                 )
             )
         finally:
             viz.close()
-    if cfg.print_summary:
+    if outputs.print_summary:
         print(summary.format(), file=sys.stderr if status_stream is None else status_stream, flush=True)
     return summary

@@ -77,6 +77,9 @@ class LiveSummary:
     #: Whether the final stop was acknowledged.
     stop_acked: bool = False
     error: str | None = None
+    #: The settings the run used (:meth:`LiveConfig.to_dict`): ``LiveConfig.from_dict`` makes
+    #: them the config of the same run again, and ``dynslam live --summary`` writes them.
+    config: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -17,13 +17,12 @@ from typing import Any, Callable, Literal
 
 import numpy as np
 
+from dynslam.autonomy.config import AutonomyConfig
 from dynslam.autonomy.cycle import Cycle
 from dynslam.errors import DynslamError
 from dynslam.geometry import compose, pose_tuple, rotate
+from dynslam.io.config import Config, check_config
 from dynslam.io.worlds import load_simulator
-from dynslam.navigation import NavigationConfig
-from dynslam.perception.detection import DetectorConfig
-from dynslam.perception.slam import Slam
 from dynslam.records import CycleRecord, GridSnapshot, RunRecord
 from dynslam.sim.truth import PERSON_RADIUS, CollisionMonitor, StaticTruth, start_pose
 from dynslam.sim.world import to_scan
@@ -32,17 +31,17 @@ __all__ = ["ClosedLoopConfig", "RunMetrics", "RunResult", "run"]
 
 
 @dataclass
-class ClosedLoopConfig:
-    """One closed-loop run in the simulator."""
+class ClosedLoopConfig(Config):
+    """One closed-loop run in the simulator: the robot's autonomy and the scenario it runs in."""
 
+    WHAT = "closed-loop config"
+
+    #: Mode, goal (world frame), grid, detector, SLAM and navigation parameters.
+    autonomy: AutonomyConfig = field(default_factory=AutonomyConfig)
     #: Built-in scenario name or world file; its sensor pose is the robot's start.
     scenario: str = "demo-hall"
     #: Seed of the scenario's movers and noise.
     seed: int = 0
-    #: "explore" (frontier goals until none is reachable) or "goal" (drive to ``goal``).
-    mode: Literal["explore", "goal"] = "explore"
-    #: Goal (x, y) in the world frame for ``mode = "goal"``.
-    goal: tuple[float, float] | None = None
     #: Simulated seconds after which the run gives up.
     max_time: float = 240.0
     #: Poses from the embedded SLAM (True) or the simulator's exact ones (False).
@@ -54,12 +53,17 @@ class ClosedLoopConfig:
     people: Literal["yielding", "oblivious"] = "yielding"
     #: Relative standard deviation of the wheel odometry SLAM gets (per unit distance).
     odometry_noise: float = 0.02
-    #: Occupancy grid resolution (m).
-    resolution: float = 0.05
-    #: Navigation parameters.
-    navigation: NavigationConfig = field(default_factory=NavigationConfig)
-    #: Detector parameters.
-    detector: DetectorConfig = field(default_factory=DetectorConfig)
+
+    def validate(self, source: str | None = None) -> None:
+        """Raise :class:`DynslamError` naming the first bad setting (the goal's place in the
+        scenario's world is checked by :func:`run`, which loads it)."""
+        where = source or self.WHAT
+        check_config(self.to_dict(), ClosedLoopConfig, where)
+        self.autonomy.validate(where, "autonomy.")
+        if self.people not in ("yielding", "oblivious"):
+            raise DynslamError(f"{where}: people must be 'yielding' or 'oblivious', got {self.people!r}")
+        if not (math.isfinite(self.max_time) and self.max_time > 0):
+            raise DynslamError(f"{where}: max_time must be a positive number of seconds, got {self.max_time}")
 
 
 @dataclass
@@ -116,10 +120,12 @@ class RunMetrics:
 
 @dataclass
 class RunResult:
-    """The metrics of a run and what the summary picture needs."""
+    """The metrics of a run, what the summary picture needs, and the config it ran with
+    (``config.write(path)`` and :meth:`ClosedLoopConfig.read` run it again)."""
 
     metrics: RunMetrics
     record: RunRecord
+    config: ClosedLoopConfig
 
 
 class _Odometry:
@@ -144,15 +150,9 @@ def run(
     """Runs the closed loop until the goal is reached, exploration is complete or
     ``config.max_time`` has passed. ``on_cycle`` receives every cycle's record (a visualiser),
     ``progress`` the simulated seconds done."""
-    nav_cfg = config.navigation
-    if config.mode not in ("explore", "goal"):
-        raise DynslamError(f"mode must be 'explore' or 'goal', got {config.mode!r}")
-    if config.mode == "goal" and config.goal is None:
-        raise DynslamError("mode 'goal' needs a goal (x, y)")
-    if config.people not in ("yielding", "oblivious"):
-        raise DynslamError(f"people must be 'yielding' or 'oblivious', got {config.people!r}")
-    if not (math.isfinite(config.max_time) and config.max_time > 0):
-        raise DynslamError(f"max_time must be a positive number of seconds, got {config.max_time}")
+    config.validate()
+    autonomy = config.autonomy
+    nav_cfg = autonomy.navigation
     sim = load_simulator(config.scenario, config.seed)
     angles = sim.angles
     dt = sim.interval
@@ -160,21 +160,16 @@ def run(
     sim.set_pose([float(v) for v in start])
     sim.set_give_way(nav_cfg.robot_radius if config.people == "yielding" else None)
     truth = StaticTruth(sim, start, nav_cfg.robot_radius)
-    goal = None if config.goal is None else (float(config.goal[0]), float(config.goal[1]))
-    if goal is not None and not all(math.isfinite(v) for v in goal):
-        raise DynslamError(f"goal must be finite, got {config.goal}")
+    goal = None if autonomy.goal is None else (float(autonomy.goal[0]), float(autonomy.goal[1]))
     if goal is not None:
         x0, y0, x1, y1 = sim.static_bounds() or (0.0, 0.0, 0.0, 0.0)
         if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
             raise DynslamError(
-                f"goal {goal} lies outside the world of scenario {config.scenario} "
+                f"{config.WHAT}: autonomy.goal {goal} lies outside the world of scenario {config.scenario} "
                 f"(x {x0:g}..{x1:g}, y {y0:g}..{y1:g})"
             )
 
-    cycle = Cycle(
-        nav_cfg, start, mode=config.mode, goal=goal, slam=Slam() if config.use_slam else None,
-        detector=config.detector, resolution=config.resolution,
-    )
+    cycle = Cycle(autonomy, start, slam=config.use_slam)
     navigator, grid = cycle.navigator, cycle.grid
     odometry = _Odometry(config.odometry_noise, config.seed)
 
@@ -253,7 +248,7 @@ def run(
             progress(stamp)
 
         index += 1
-        done = (config.mode == "goal" and goal_time is not None) or navigator.finished
+        done = (autonomy.mode == "goal" and goal_time is not None) or navigator.finished
         if done or stamp + dt > config.max_time:
             break
         sim.command(body[0], body[1], 0.0, dt)
@@ -265,14 +260,14 @@ def run(
     if goal is not None:
         shortest = truth.shortest_path_length(start[:2], goal)
         path_exists = shortest is not None
-    coverage = truth.coverage(final) if config.mode == "explore" else None
+    coverage = truth.coverage(final) if autonomy.mode == "explore" else None
     est = np.array(trajectory)
     tru = np.array(true_trajectory)
     rmse = float(np.sqrt(np.mean(np.sum((est[:, :2] - tru[:, :2]) ** 2, axis=1))))
     metrics = RunMetrics(
         scenario=str(config.scenario),
         seed=config.seed,
-        mode=config.mode,
+        mode=autonomy.mode,
         people=config.people,
         cycles=index,
         time_s=stamp,
@@ -290,7 +285,7 @@ def run(
         replans=dict(navigator.replans),
         evasive_cycles=evasive_cycles,
         coverage=coverage,
-        exploration_complete=navigator.finished if config.mode == "explore" else None,
+        exploration_complete=navigator.finished if autonomy.mode == "explore" else None,
         ms_per_cycle=float(np.mean(cycle_ms)),
         ms_per_cycle_p95=float(np.percentile(cycle_ms, 95)),
         pose_rmse=rmse,
@@ -305,6 +300,6 @@ def run(
         goals=list(navigator.goal_history),
         stops=list(navigator.stop_points),
         metrics=metrics.to_dict(),
-        title=f"{config.scenario} seed {config.seed}: {config.mode}",
+        title=f"{config.scenario} seed {config.seed}: {autonomy.mode}",
     )
-    return RunResult(metrics=metrics, record=record)
+    return RunResult(metrics=metrics, record=record, config=config)
