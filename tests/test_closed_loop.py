@@ -215,7 +215,7 @@ def test_closed_loop_people_model_is_recorded_and_checked() -> None:
 
 
 def test_perception_acts_on_the_scan_it_sees_even_with_a_lagged_detector_config() -> None:
-    from dynslam.autonomy.perception import Perception
+    from dynslam.perception.perception import Perception
     from dynslam.perception.detection import DetectorConfig
     from dynslam.sim import iter_scans
 

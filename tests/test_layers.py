@@ -147,7 +147,7 @@ def test_every_unit_of_the_package_has_a_layer() -> None:
         (
             "dynslam.live.loop",
             "import numpy\nfrom dynslam import _core\nfrom dynslam.live.config import LiveConfig\n"
-            "from dynslam.autonomy.perception import Perception\nfrom dynslam.devices.lidar import LdOemClient\n",
+            "from dynslam.perception.perception import Perception\nfrom dynslam.devices.lidar import LdOemClient\n",
             [],
         ),
     ],

@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from dynslam.autonomy.config import AutonomyConfig
-from dynslam.autonomy.perception import Perception
+from dynslam.perception.perception import Perception
 from dynslam.geometry import pose_tuple
 from dynslam.io.datasets import Scan
 from dynslam.navigation import Navigator, NavStep
