@@ -117,11 +117,14 @@ class Config:
         return cls.from_dict(read_config(path, cls, cls.WHAT), str(path))
 
     def write(self, path: str | Path) -> Path:
-        """Write the configuration to ``path`` as JSON (whole or not at all); returns ``path``."""
+        """Write the configuration to ``path`` as JSON (whole or not at all); returns ``path``.
+        It is validated first: a file that would not read back is not written."""
+        self.validate()
         return write_text(path, json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
 
 
 def _plain(value: Any) -> Any:
+    """``value`` as JSON holds it (see :meth:`Config.to_dict`)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, Mapping):
