@@ -134,6 +134,13 @@ def test_a_written_config_reads_back_as_the_same_config(tmp_path: Path) -> None:
     assert ClosedLoopConfig.read(closed.write(tmp_path / "closed.json")) == closed
 
 
+def test_a_config_that_would_not_read_back_is_not_written(tmp_path: Path) -> None:
+    path = tmp_path / "config.json"
+    with pytest.raises(DynslamError, match="^closed-loop config: max_time = nan: expected a finite number$"):
+        ClosedLoopConfig(max_time=math.nan).write(path)
+    assert not path.exists() and list(tmp_path.iterdir()) == []
+
+
 def test_a_hand_written_toml_config_reads_with_the_defaults_for_the_rest(tmp_path: Path) -> None:
     path = tmp_path / "run.toml"
     path.write_text('seed = 3\n[autonomy]\nmode = "goal"\ngoal = [8, -6]\n[autonomy.navigation]\nmax_speed = 0.5\n')

@@ -45,6 +45,10 @@ class AutonomyConfig(Config):
     def __post_init__(self) -> None:
         self.slam = {**default_config(), **self.slam}
 
+    def goal_point(self) -> tuple[float, float] | None:
+        """The goal as two floats (a file may give whole numbers), or None."""
+        return None if self.goal is None else (float(self.goal[0]), float(self.goal[1]))
+
     def validate(self, source: str | None = None, prefix: str = "") -> None:
         """Raise :class:`DynslamError` naming the first bad setting (``prefix`` qualifies it
         where the config is nested: ``"autonomy."``): the types, the mode and its goal, the

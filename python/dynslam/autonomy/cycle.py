@@ -38,8 +38,7 @@ class Cycle:
         config.validate()
         self.config = config
         nav = config.navigation
-        goal = None if config.goal is None else (float(config.goal[0]), float(config.goal[1]))
-        self.navigator = Navigator(nav, mode=config.mode, goal=goal)
+        self.navigator = Navigator(nav, mode=config.mode, goal=config.goal_point())
         self.perception = Perception(
             np.asarray(start, dtype=np.float64),
             # The cycle builds its grid as it goes: SLAM need not keep the scans for a map.

@@ -84,7 +84,7 @@ def run_live(
     cfg.validate()
     lidar, radio, outputs = cfg.lidar, cfg.link, cfg.outputs
     nav_cfg = cfg.autonomy.navigation
-    goal = None if cfg.autonomy.goal is None else (float(cfg.autonomy.goal[0]), float(cfg.autonomy.goal[1]))
+    goal = cfg.autonomy.goal_point()
     stop_event = stop_event or threading.Event()
     key = load_key(radio.key_file)
     start = np.array(cfg.start, dtype=np.float64)

@@ -160,7 +160,7 @@ def run(
     sim.set_pose([float(v) for v in start])
     sim.set_give_way(nav_cfg.robot_radius if config.people == "yielding" else None)
     truth = StaticTruth(sim, start, nav_cfg.robot_radius)
-    goal = None if autonomy.goal is None else (float(autonomy.goal[0]), float(autonomy.goal[1]))
+    goal = autonomy.goal_point()
     if goal is not None:
         x0, y0, x1, y1 = sim.static_bounds() or (0.0, 0.0, 0.0, 0.0)
         if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
