@@ -15,7 +15,7 @@ from dynslam.cli import main
 from dynslam.eval.detections import load_detections
 from dynslam.io.datasets import open_dataset, write_recording
 
-SUMMARY_KEYS = {"scans", "cycles", "objects", "tracks", "ms_per_cycle", "skipped", "duplicate_stamps"}
+SUMMARY_KEYS = {"scans", "cycles", "objects", "tracks", "ms_per_cycle", "pose_breaks", "skipped", "duplicate_stamps"}
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +52,7 @@ def test_detect_then_eval(
     assert summary is not None and set(summary) == SUMMARY_KEYS
     detections = load_detections(det)
     assert summary["scans"] == 80 and summary["cycles"] == 80
+    assert summary["pose_breaks"] == 0  # the simulator's poses are sound
     assert summary["objects"] == len(detections) == len(det.read_text().splitlines())
     assert summary["ms_per_cycle"] > 0
     assert summary["tracks"] >= 2  # two walkers

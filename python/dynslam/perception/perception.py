@@ -58,8 +58,9 @@ class Perception:
         # The robot acts on what it sees now: no lag waiting for later scans to decide objects.
         # No track continuation either: the planner already coasts confirmed tracks on their
         # predictions, and continued objects held passages shut (explore seed 3002: coverage
-        # 0.992 without, 0.952 with).
-        self.detector = Detector(replace(detector, lag=0.0, continue_gate=0.0))
+        # 0.992 without, 0.952 with). No pose breaks: a break drops the tracks, and the planner
+        # must keep steering round the people it tracked while the detector warms up again.
+        self.detector = Detector(replace(detector, lag=0.0, continue_gate=0.0, max_see_through=1.0))
         self.grid = _core.OccupancyGrid(resolution, max_free_range=max_free_range)
 
     def step(self, scan: Scan, *, odometry: np.ndarray | None = None, pose: np.ndarray | None = None) -> Perceived:
