@@ -282,3 +282,91 @@ def test_flow_map_predicts_along_the_way_others_took_and_names_bad_rows():
         flow.record(pts[:3], vel[:2], 0.1)
     with pytest.raises(dynslam.DynslamError, match="flow.resolution"):
         _core.FlowMap(0.0)
+
+
+def test_a_map_from_a_core_grid_is_padded_in_the_core_to_hold_the_goal() -> None:
+    g = _core.OccupancyGrid(0.25, bounds=(0.0, 0.0, 0.5, 0.5))
+    m = _core.NavMap.from_grid(g, 0.5, [(1.0, -1.0)])
+    # 2 x 2 cells grown by 2 cells left, 6 below (the goal's 1 m and the padding), 4 right and 2 up.
+    assert m.shape == (10, 8) and m.origin == (-0.5, -1.5)
+    assert (m.classes() == -1).all()  # nothing integrated: all unknown
+    # The same as the classes padded by hand and built from them.
+    by_hand = _core.NavMap.from_classes(np.full((10, 8), -1, np.int8), 0.25, (-0.5, -1.5))
+    np.testing.assert_array_equal(m.costs(), by_hand.costs())
+    with pytest.raises(dynslam.DynslamError, match="too far from the mapped area"):
+        _core.NavMap.from_grid(g, 0.5, [(1e9, 0.0)])
+    with pytest.raises(dynslam.DynslamError, match="padding"):
+        _core.NavMap.from_grid(g, -1.0)
+    with pytest.raises(dynslam.DynslamError, match="OccupancyGrid"):
+        _core.NavMap.from_grid(object())
+
+
+def test_first_blocked_is_the_first_point_off_the_map_or_lethal() -> None:
+    m = navmap(["....", ".#..", "...."])
+    pts = np.array([centre(0, 0), centre(1, 1), centre(3, 2)])
+    assert m.first_blocked(pts) == 1
+    assert m.first_blocked(pts[[0, 2]]) is None
+    assert m.first_blocked(np.array([[9.0, 0.05]])) == 0
+    assert m.first_blocked(np.zeros((0, 2))) is None
+
+
+def test_the_velocity_check_takes_the_map_and_one_config_with_the_core_defaults() -> None:
+    d = _core.AvoidConfig()
+    # The values the navigation runs with (NavigationConfig's defaults come from here).
+    assert (d.max_speed, d.max_accel, d.commit_weight, d.margin, d.horizon) == (1.0, 1.0, 0.0, 0.25, 3.0)
+    from dynslam.navigation import NavigationConfig
+
+    n = NavigationConfig()
+    assert (n.evade_speed, n.max_accel, n.avoid_commit_weight, n.avoid_margin) == (1.0, 1.0, 0.0, 0.25)
+    assert _core.AvoidConfig(margin=0.4).margin == 0.4 and _core.AvoidConfig(margin=0.4).horizon == 3.0
+    with pytest.raises(dynslam.DynslamError, match="horizon"):
+        _core.AvoidConfig(horizon=float("nan"))
+    # A wall above the robot (occupied row at y = 0.85 m, lethal within 0.3 m); a walker coming
+    # straight at it: it steps aside, down, away from the wall.
+    rows = ["#" * 100] + ["." * 100] * 30
+    values = grid(rows)
+    m = _core.NavMap.from_classes(values, RES, (-5.0, -2.2), robot_radius=0.3)
+    walker = np.array([[2.5, 0.0, -1.2, 0.0, 0.25, 0.0]])
+    choice = _core.choose_velocity(m, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), walker)
+    assert choice[3] and choice[1] < 0.0
+    # A dynamic object stamped on the map, where the robot steps to, is not a wall to the check.
+    m.set_dynamic_objects([(0.0, -0.8, 0.3, 0.0, 0.0)], 0.0)
+    assert _core.choose_velocity(m, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), walker) == choice
+    free = _core.choose_velocity(None, (0.0, 0.0), (0.3, 0.0), (0.3, 0.0), np.zeros((0, 6)), config=d)
+    assert free == (0.3, 0.0, float("inf"), False)
+    with pytest.raises(dynslam.DynslamError, match="movers"):
+        _core.choose_velocity(m, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), np.zeros((1, 5)))
+
+
+def test_path_geometry_is_the_core_s() -> None:
+    line = np.array([[float(i), 0.0] for i in range(11)])
+    np.testing.assert_array_equal(_core.path_ahead(line, (3.4, 0.3), 0.0), line[4:])
+    np.testing.assert_array_equal(_core.path_ahead(line, (9.9, 0.0), 5.0), line[10:])
+    np.testing.assert_allclose(
+        _core.distances_to_polyline(np.array([[1.0, 0.5], [12.0, 0.0]]), line), [0.5, 2.0]
+    )
+    np.testing.assert_array_equal(_core.simplify_path(line, 0.01), line[[0, 10]])
+    with pytest.raises(dynslam.DynslamError, match="tolerance"):
+        _core.simplify_path(line, -1.0)
+    with pytest.raises(dynslam.DynslamError, match="line"):
+        _core.distances_to_polyline(line, np.zeros((0, 2)))
+
+
+def test_flood_fill_is_four_connected() -> None:
+    open_ = grid(["..#..", "..#..", "###.#", "...#."]) == 0
+    reached = _core.flood_fill(open_, (4, 3))
+    assert reached.sum() == 5 and reached[1, 3] and not reached[0, 4]
+    assert _core.flood_fill(open_, (0, 0)).sum() == 3
+    assert not _core.flood_fill(open_, (2, 3)).any()
+    with pytest.raises(dynslam.DynslamError, match="seed.ix"):
+        _core.flood_fill(open_, (5, 0))
+
+
+def test_the_simulator_tells_its_start_pose_and_movers() -> None:
+    sim = _core.Simulator.scenario("demo-hall", 0)
+    movers = sim.movers()
+    assert [m["id"] for m in movers] == list(range(len(movers)))
+    assert {m["kind"] for m in movers} <= {"person", "cart"}
+    assert all(len(m["size"]) == 2 for m in movers)
+    x, y, theta = sim.start_pose
+    assert all(np.isfinite([x, y, theta]))

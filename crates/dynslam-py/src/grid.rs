@@ -13,7 +13,7 @@ use crate::{convert, to_py_err, DynslamError};
 /// A 2-D occupancy grid of log-odds cells, row 0 at the bottom (y up, ROS convention).
 #[pyclass(name = "OccupancyGrid", module = "dynslam._core")]
 pub struct PyOccupancyGrid {
-    inner: OccupancyGrid,
+    pub(crate) inner: OccupancyGrid,
 }
 
 /// A (height, width) array from a row-major buffer of the grid's shape.

@@ -1,5 +1,5 @@
-//! Bindings of navigation: the cost map, planning, goals, smoothing, path conflicts, frontiers,
-//! and the A* bench helpers.
+//! Bindings of navigation: the cost map, planning, goals, smoothing, path conflicts and
+//! geometry, frontiers, the flood fill, and the A* bench helpers.
 
 use std::cell::RefCell;
 
@@ -7,15 +7,18 @@ use dynslam_core::nav::astar::{AStar, BinaryGrid};
 use dynslam_core::nav::frontier::{frontier_groups, next_frontier_goal_excluding, FrontierConfig};
 use dynslam_core::nav::testgrid::{generate, GridKind};
 use dynslam_core::nav::{
-    distance_to_path as core_distance_to_path, first_conflict as core_first_conflict, free_goal_near,
-    reachable_goal_near, resample, shortcut, DynamicFootprint, FlowMap, NavConfig, NavMap, UnknownPolicy,
+    distance_to_path as core_distance_to_path, distances_to_polyline as core_distances_to_polyline,
+    first_conflict as core_first_conflict, flood_fill as core_flood_fill, free_goal_near,
+    path_ahead as core_path_ahead, reachable_goal_near, resample, shortcut, simplify, DynamicFootprint, FlowMap,
+    NavConfig, NavMap, UnknownPolicy,
 };
 use nalgebra::{Point2, Vector2};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::grid::PyOccupancyGrid;
 use crate::{convert, to_py_err, DynslamError};
 
 /// A (height, width) array from a row-major buffer.
@@ -32,7 +35,7 @@ fn cells_array<'py>(py: Python<'py>, cells: &[(usize, usize)]) -> Bound<'py, PyA
 }
 
 /// Points from an (n, 2) float64 array.
-fn points(name: &str, array: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Point2<f64>>> {
+pub(crate) fn points(name: &str, array: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<Point2<f64>>> {
     let a = array.as_array();
     if a.ncols() != 2 {
         return Err(DynslamError::new_err(format!("{name} must have shape (n, 2), got {:?}", a.shape())));
@@ -88,25 +91,51 @@ fn nav_config(
 /// plans with A* (8-connected, octile, no corner cutting).
 #[pyclass(name = "NavMap", module = "dynslam._core")]
 pub struct PyNavMap {
-    map: NavMap,
+    pub(crate) map: NavMap,
     planner: AStar,
 }
 
-fn build(
-    py: Python<'_>,
-    values: &PyReadonlyArray2<'_, i8>,
+/// ROS values of a grid, row-major, with its shape (width, height), resolution and origin.
+struct Classes {
+    values: Vec<i8>,
+    width: usize,
+    height: usize,
     resolution: f64,
     origin: Point2<f64>,
-    config: NavConfig,
-) -> PyResult<PyNavMap> {
-    let (h, w) = values.as_array().dim();
-    let data: Vec<i8> = match values.as_slice() {
+}
+
+fn classes_of_array(values: &PyReadonlyArray2<'_, i8>, resolution: f64, origin: Point2<f64>) -> Classes {
+    let (height, width) = values.as_array().dim();
+    let values = match values.as_slice() {
         Ok(s) => s.to_vec(),
         Err(_) => values.as_array().iter().copied().collect(),
     };
-    let map = py.detach(|| NavMap::from_classes(&data, w, h, resolution, origin, config)).map_err(to_py_err)?;
-    let planner = AStar::with_size(w, h);
-    Ok(PyNavMap { map, planner })
+    Classes { values, width, height, resolution, origin }
+}
+
+/// The classes of `grid`: a core `OccupancyGrid` read without a copy through numpy, or any
+/// object with `classify()`, `resolution` and `origin`.
+fn classes_of_grid(grid: &Bound<'_, PyAny>) -> PyResult<Classes> {
+    if let Ok(g) = grid.extract::<PyRef<'_, PyOccupancyGrid>>() {
+        let g = &g.inner;
+        return Ok(Classes {
+            values: g.classify(),
+            width: g.width(),
+            height: g.height(),
+            resolution: g.resolution(),
+            origin: g.origin(),
+        });
+    }
+    let not_grid = |_| DynslamError::new_err("grid must be an OccupancyGrid (classify(), resolution, origin)");
+    let values: PyReadonlyArray2<'_, i8> = grid.call_method0("classify").map_err(not_grid)?.extract().map_err(not_grid)?;
+    let resolution: f64 = grid.getattr("resolution").map_err(not_grid)?.extract().map_err(not_grid)?;
+    let (ox, oy): (f64, f64) = grid.getattr("origin").map_err(not_grid)?.extract().map_err(not_grid)?;
+    Ok(classes_of_array(&values, resolution, Point2::new(ox, oy)))
+}
+
+fn build(py: Python<'_>, c: &Classes, config: NavConfig) -> PyResult<PyNavMap> {
+    let map = py.detach(|| NavMap::from_classes(&c.values, c.width, c.height, c.resolution, c.origin, config)).map_err(to_py_err)?;
+    Ok(PyNavMap { planner: AStar::with_size(map.width(), map.height()), map })
 }
 
 #[pymethods]
@@ -144,11 +173,55 @@ impl PyNavMap {
         let unknown = unknown.unwrap_or(&default_unknown);
         let config =
             nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
-        let not_grid = |_| DynslamError::new_err("grid must be an OccupancyGrid (classify(), resolution, origin)");
-        let values: PyReadonlyArray2<'_, i8> = grid.call_method0("classify").map_err(not_grid)?.extract().map_err(not_grid)?;
-        let resolution: f64 = grid.getattr("resolution").map_err(not_grid)?.extract().map_err(not_grid)?;
-        let (ox, oy): (f64, f64) = grid.getattr("origin").map_err(not_grid)?.extract().map_err(not_grid)?;
-        build(py, &values, resolution, Point2::new(ox, oy), config)
+        build(py, &classes_of_grid(grid)?, config)
+    }
+
+    /// The map of an `OccupancyGrid` (or any object with `classify()`, `resolution` and
+    /// `origin`) grown with unknown cells to hold the points of `include` ((x, y) pairs: the
+    /// goal, the robot), with `padding` m of unknown space around them and around the grid.
+    /// An error when they lie too far off (more than 4 x 10^7 cells).
+    #[staticmethod]
+    #[pyo3(signature = (
+        grid,
+        padding = 0.0,
+        include = Vec::new(),
+        *,
+        robot_radius = 0.3,
+        inflation_radius = 0.8,
+        cost_decay = 5.0,
+        cost_scale = 5.0,
+        unknown = None,
+        occupied_threshold = 0.65,
+        free_threshold = 0.35,
+        small_obstacle_size = 0.0,
+        small_obstacle_berth = 0.0,
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_grid(
+        py: Python<'_>,
+        grid: &Bound<'_, PyAny>,
+        padding: f64,
+        include: Vec<(f64, f64)>,
+        robot_radius: f64,
+        inflation_radius: f64,
+        cost_decay: f64,
+        cost_scale: f64,
+        unknown: Option<&Bound<'_, PyAny>>,
+        occupied_threshold: f64,
+        free_threshold: f64,
+        small_obstacle_size: f64,
+        small_obstacle_berth: f64,
+    ) -> PyResult<Self> {
+        let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
+        let unknown = unknown.unwrap_or(&default_unknown);
+        let config =
+            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
+        let c = classes_of_grid(grid)?;
+        let include: Vec<Point2<f64>> = include.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+        let map = py
+            .detach(|| NavMap::padded(&c.values, c.width, c.height, c.resolution, c.origin, &include, padding, config))
+            .map_err(to_py_err)?;
+        Ok(PyNavMap { planner: AStar::with_size(map.width(), map.height()), map })
     }
 
     /// The map of raw ROS occupancy values: an int8 (height, width) array, row 0 at the bottom,
@@ -189,7 +262,7 @@ impl PyNavMap {
         let unknown = unknown.unwrap_or(&default_unknown);
         let config =
             nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
-        build(py, &values, resolution, xy("origin", &origin)?, config)
+        build(py, &classes_of_array(&values, resolution, xy("origin", &origin)?), config)
     }
 
     /// Cost per cell (float32, (height, width)): 0..1 traversable, inf lethal.
@@ -277,6 +350,13 @@ impl PyNavMap {
     /// Whether the robot may stand at (x, y): on the map and not lethal.
     fn is_free(&self, x: f64, y: f64) -> PyResult<bool> {
         self.map.is_free(Point2::new(x, y)).map_err(to_py_err)
+    }
+
+    /// The index of the first of `points` ((n, 2) float64) where the robot may not stand (off
+    /// the map or lethal), or None when it may stand at all of them.
+    fn first_blocked(&self, points: PyReadonlyArray2<'_, f64>) -> PyResult<Option<usize>> {
+        let pts = crate::nav::points("points", &points)?;
+        self.map.first_blocked(&pts).map_err(to_py_err)
     }
 
     /// Replaces the dynamic objects: a list of (x, y, radius, vx, vy), each stamped at its
@@ -441,6 +521,51 @@ fn distance_to_path(path: PyReadonlyArray2<'_, f64>, from_index: usize, x: f64, 
     Ok(d.map(|d| (d.distance, d.segment)))
 }
 
+/// Douglas-Peucker: the points of `points` ((n, 2) float64) needed to keep every point within
+/// `tolerance` m of the result, the first and last always kept.
+#[pyfunction]
+fn simplify_path<'py>(py: Python<'py>, points: PyReadonlyArray2<'py, f64>, tolerance: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let p = crate::nav::points("points", &points)?;
+    let out = py.detach(|| simplify(&p, tolerance)).map_err(to_py_err)?;
+    Ok(convert::points_array(py, &out))
+}
+
+/// The part of `path` ((n, 2) float64) after the robot's projection on it at `here` (x, y),
+/// without the points within `skip` m of the robot (but the last).
+#[pyfunction]
+fn path_ahead<'py>(py: Python<'py>, path: PyReadonlyArray2<'py, f64>, here: (f64, f64), skip: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let p = points("path", &path)?;
+    let out = core_path_ahead(&p, Point2::new(here.0, here.1), skip).map_err(to_py_err)?;
+    Ok(convert::points_array(py, &out))
+}
+
+/// The distance (m, float64 (n,)) from each of `points` ((n, 2)) to the polyline `line`
+/// ((m, 2), m >= 1).
+#[pyfunction]
+fn distances_to_polyline<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    line: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let p = crate::nav::points("points", &points)?;
+    let l = crate::nav::points("line", &line)?;
+    let d = py.detach(|| core_distances_to_polyline(&p, &l)).map_err(to_py_err)?;
+    Ok(d.into_pyarray(py))
+}
+
+/// The cells of `open` (bool (height, width), row 0 at the bottom) 4-connected to `seed`
+/// (ix, iy) through open cells: bool (height, width), all False when the seed is closed.
+#[pyfunction]
+fn flood_fill<'py>(py: Python<'py>, open: PyReadonlyArray2<'py, bool>, seed: (usize, usize)) -> PyResult<Bound<'py, PyArray2<bool>>> {
+    let (h, w) = open.as_array().dim();
+    let cells: Vec<bool> = match open.as_slice() {
+        Ok(s) => s.to_vec(),
+        Err(_) => open.as_array().iter().copied().collect(),
+    };
+    let reached = py.detach(|| core_flood_fill(&cells, w, h, seed)).map_err(to_py_err)?;
+    grid_array(py, reached, h, w)
+}
+
 thread_local! {
     /// The planner of `astar_grid`, kept so that repeated queries reuse its buffers.
     static GRID_PLANNER: RefCell<AStar> = RefCell::new(AStar::new());
@@ -574,6 +699,10 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyFlowMap>()?;
     m.add_function(wrap_pyfunction!(first_conflict, m)?)?;
     m.add_function(wrap_pyfunction!(distance_to_path, m)?)?;
+    m.add_function(wrap_pyfunction!(simplify_path, m)?)?;
+    m.add_function(wrap_pyfunction!(path_ahead, m)?)?;
+    m.add_function(wrap_pyfunction!(distances_to_polyline, m)?)?;
+    m.add_function(wrap_pyfunction!(flood_fill, m)?)?;
     Ok(())
 }
 

@@ -155,18 +155,39 @@ impl PySimulator {
         Ok(array.into_pyarray(py))
     }
 
-    /// Kind of each mover ("person" or "cart"), by id.
-    fn mover_kinds(&self) -> Vec<&'static str> {
-        use dynslam_core::sim::spec::MoverKind;
+    /// The movers of the world, by id: dicts with id, kind ("person" or "cart"), name, body
+    /// ("legs" or "circle", a person's) and size (length, width: a cart's footprint).
+    fn movers<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        use dynslam_core::sim::spec::{Body, MoverKind};
         self.inner
             .spec()
             .movers
             .iter()
-            .map(|m| match m.kind {
-                MoverKind::Person => "person",
-                MoverKind::Cart => "cart",
+            .enumerate()
+            .map(|(id, m)| {
+                let d = PyDict::new(py);
+                d.set_item("id", id)?;
+                d.set_item("kind", match m.kind {
+                    MoverKind::Person => "person",
+                    MoverKind::Cart => "cart",
+                })?;
+                d.set_item("name", &m.name)?;
+                d.set_item("body", match m.body {
+                    Body::Legs => "legs",
+                    Body::Circle => "circle",
+                })?;
+                d.set_item("size", (m.size[0], m.size[1]))?;
+                Ok(d)
             })
             .collect()
+    }
+
+    /// Where a commanded robot starts (x, y, theta): the first point of the scenario's scripted
+    /// sensor path facing +x, or the sensor's pose when it has no path.
+    #[getter]
+    fn start_pose(&self) -> (f64, f64, f64) {
+        let p = self.inner.spec().sensor.start_pose();
+        (p.x, p.y, p.theta)
     }
 
     /// Moves the sensor by the body-frame twist (vx, vy, omega) for dt seconds; returns the pose.

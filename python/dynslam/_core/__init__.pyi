@@ -11,6 +11,7 @@ from typing_extensions import Self
 from . import testing as testing
 
 __all__ = [
+    "AvoidConfig",
     "DEFAULT_SCENARIO",
     "Detector",
     "DynslamError",
@@ -25,9 +26,13 @@ __all__ = [
     "default_detector_config",
     "default_slam_config",
     "distance_to_path",
+    "distances_to_polyline",
     "first_conflict",
+    "flood_fill",
+    "path_ahead",
     "scan_to_points",
     "scenario_names",
+    "simplify_path",
     "testing",
 ]
 
@@ -119,8 +124,13 @@ class Simulator:
         self, origin: tuple[float, float], width: int, height: int, resolution: float
     ) -> npt.NDArray[np.float32]:
         """Distance from each cell centre to the nearest static obstacle, shape (height, width)."""
-    def mover_kinds(self) -> list[str]:
-        """Kind of each mover ("person" or "cart"), by id."""
+    def movers(self) -> list[dict[str, Any]]:
+        """The world's movers by id: id, kind ("person" or "cart"), name, body ("legs" or
+        "circle") and size (length, width: a cart's footprint)."""
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        """Where a commanded robot starts: the scripted sensor path's first point facing +x,
+        or the sensor's pose."""
 
 def default_detector_config() -> str:
     """The Rust core's default detector configuration as JSON."""
@@ -289,6 +299,25 @@ class NavMap:
         small_obstacle_berth: float = 0.0,
     ) -> NavMap:
         """From ROS values (int8 (height, width), row 0 at the bottom): -1 unknown, 0..100 %."""
+    @staticmethod
+    def from_grid(
+        grid: OccupancyGrid | Any,
+        padding: float = 0.0,
+        include: list[tuple[float, float]] | tuple[tuple[float, float], ...] = ...,
+        *,
+        robot_radius: float = 0.3,
+        inflation_radius: float = 0.8,
+        cost_decay: float = 5.0,
+        cost_scale: float = 5.0,
+        unknown: str | float | None = None,
+        occupied_threshold: float = 0.65,
+        free_threshold: float = 0.35,
+        small_obstacle_size: float = 0.0,
+        small_obstacle_berth: float = 0.0,
+    ) -> NavMap:
+        """The grid (an OccupancyGrid, or anything with classify(), resolution, origin) grown
+        with unknown cells to hold the points of ``include`` with ``padding`` m around them and
+        around the grid; an error when they lie too far off (over 4 x 10^7 cells)."""
     def costs(self) -> npt.NDArray[np.float32]:
         """(height, width): 0..1 traversable, inf lethal."""
     def lethal(self) -> npt.NDArray[np.bool_]: ...
@@ -309,6 +338,8 @@ class NavMap:
     def world_to_cell(self, x: float, y: float) -> tuple[int, int] | None: ...
     def cell_to_world(self, ix: int, iy: int) -> tuple[float, float]: ...
     def is_free(self, x: float, y: float) -> bool: ...
+    def first_blocked(self, points: npt.NDArray[np.float64]) -> int | None:
+        """Index of the first of ``points`` (n, 2) off the map or lethal, or None."""
     def set_dynamic_objects(
         self, objects: list[tuple[float, float, float, float, float]], horizon: float = 2.0, step: float = 0.25
     ) -> int:
@@ -344,6 +375,15 @@ def first_conflict(
     """(object_index, path_index, distance) of the first segment ahead within ``clearance``."""
 
 def distance_to_path(path: npt.NDArray[np.float64], from_index: int, x: float, y: float) -> tuple[float, int] | None: ...
+def simplify_path(points: npt.NDArray[np.float64], tolerance: float) -> npt.NDArray[np.float64]:
+    """Douglas-Peucker: the points (n, 2) needed to keep every point within ``tolerance`` m."""
+def path_ahead(path: npt.NDArray[np.float64], here: tuple[float, float], skip: float) -> npt.NDArray[np.float64]:
+    """The part of ``path`` after the robot's projection on it, less the points within
+    ``skip`` m of it (but the last)."""
+def distances_to_polyline(points: npt.NDArray[np.float64], line: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Distance (n,) of each of ``points`` (n, 2) to the polyline ``line`` (m, 2), m >= 1."""
+def flood_fill(open: npt.NDArray[np.bool_], seed: tuple[int, int]) -> npt.NDArray[np.bool_]:
+    """Cells of ``open`` (height, width) 4-connected to ``seed`` (ix, iy) through open cells."""
 # --- velocity check against predicted movers (dynslam_core::avoid) ------------------------------
 
 @final
@@ -359,30 +399,67 @@ class FlowMap:
         """Predicted positions (steps, 2) of a mover, steered along the headings seen."""
     def __len__(self) -> int: ...
 
+@final
+class AvoidConfig:
+    """The settings of :func:`choose_velocity`; an argument left out takes the core's default
+    (the one place the defaults are written)."""
+
+    def __new__(
+        cls,
+        *,
+        robot_radius: float | None = None,
+        margin: float | None = None,
+        horizon: float | None = None,
+        static_horizon: float | None = None,
+        evade_static_horizon: float | None = None,
+        step: float | None = None,
+        max_speed: float | None = None,
+        max_accel: float | None = None,
+        directions: int | None = None,
+        flow_weight: float | None = None,
+        flow_max_turn: float | None = None,
+        braking: bool | None = None,
+        commit_weight: float | None = None,
+        stop_at_walls: bool | None = None,
+    ) -> Self: ...
+    @property
+    def robot_radius(self) -> float: ...
+    @property
+    def margin(self) -> float: ...
+    @property
+    def horizon(self) -> float: ...
+    @property
+    def static_horizon(self) -> float: ...
+    @property
+    def evade_static_horizon(self) -> float: ...
+    @property
+    def step(self) -> float: ...
+    @property
+    def max_speed(self) -> float: ...
+    @property
+    def max_accel(self) -> float: ...
+    @property
+    def directions(self) -> int: ...
+    @property
+    def flow_weight(self) -> float: ...
+    @property
+    def flow_max_turn(self) -> float: ...
+    @property
+    def braking(self) -> bool: ...
+    @property
+    def commit_weight(self) -> float: ...
+    @property
+    def stop_at_walls(self) -> bool: ...
+
 def choose_velocity(
+    nav_map: NavMap | None,
     position: tuple[float, float],
     current: tuple[float, float],
     wanted: tuple[float, float],
     movers: npt.NDArray[np.float64],
     previous: tuple[float, float] | None = None,
-    lethal: npt.NDArray[np.uint8] | None = None,
-    origin: tuple[float, float] = ...,
-    resolution: float = 0.05,
     flow: FlowMap | None = None,
-    robot_radius: float = 0.3,
-    margin: float = 0.25,
-    horizon: float = 3.0,
-    static_horizon: float = 0.6,
-    evade_static_horizon: float = 1.5,
-    step: float = 0.1,
-    max_speed: float = 0.6,
-    max_accel: float = 0.8,
-    directions: int = 16,
-    flow_weight: float = 1.0,
-    flow_max_turn: float = 3.0,
-    braking: bool = True,
-    commit_weight: float = 1.0,
-    stop_at_walls: bool = True,
+    config: AvoidConfig | None = None,
 ) -> tuple[float, float, float, bool]:
-    """A safe velocity near ``wanted`` against movers (M, 6: x, y, vx, vy, radius, half_length) and lethal
-    cells; returns (vx, vy, clearance, evasive)."""
+    """A safe velocity near ``wanted`` against movers (M, 6: x, y, vx, vy, radius, half_length)
+    and the static lethal cells of ``nav_map``; returns (vx, vy, clearance, evasive)."""

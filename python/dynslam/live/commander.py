@@ -46,6 +46,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from dynslam import _core
 from dynslam.geometry import rotate
 from dynslam.live.config import LiveConfig
 from dynslam.navigation import NavStep
@@ -56,68 +57,9 @@ log = logging.getLogger("dynslam.live")
 
 
 def simplify_path(points: np.ndarray, tolerance: float) -> np.ndarray:
-    """Douglas-Peucker: the points of ``points`` (n, 2) needed to stay within ``tolerance``."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(pts) <= 2:
-        return pts.copy()
-    keep = np.zeros(len(pts), dtype=bool)
-    keep[0] = keep[-1] = True
-    stack = [(0, len(pts) - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j <= i + 1:
-            continue
-        a, b = pts[i], pts[j]
-        seg = b - a
-        n = math.hypot(*seg)
-        rel = pts[i + 1 : j] - a
-        if n < 1e-12:
-            d = np.hypot(rel[:, 0], rel[:, 1])
-        else:
-            d = np.abs(rel[:, 0] * seg[1] - rel[:, 1] * seg[0]) / n
-        k = int(np.argmax(d))
-        if d[k] > tolerance:
-            m = i + 1 + k
-            keep[m] = True
-            stack.append((i, m))
-            stack.append((m, j))
-    return pts[keep]
-
-
-def _point_polyline_distance(points: np.ndarray, line: np.ndarray) -> np.ndarray:
-    """Distance of each point (n, 2) to the polyline (m, 2)."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    line = np.asarray(line, dtype=np.float64).reshape(-1, 2)
-    if len(line) == 1:
-        return np.hypot(*(pts - line[0]).T)
-    a = line[:-1][None, :, :]
-    ab = (line[1:] - line[:-1])[None, :, :]
-    p = pts[:, None, :]
-    denom = np.maximum(np.sum(ab * ab, axis=2), 1e-12)
-    t = np.clip(np.sum((p - a) * ab, axis=2) / denom, 0.0, 1.0)
-    closest = a + t[:, :, None] * ab
-    return np.min(np.hypot(*(p - closest).transpose(2, 0, 1)), axis=1)
-
-
-def _path_ahead(path: np.ndarray, here: tuple[float, float], skip: float) -> np.ndarray:
-    """The part of ``path`` after the robot's projection on it, without points within ``skip``
-    of the robot (except the last)."""
-    path = np.asarray(path, dtype=np.float64).reshape(-1, 2)
-    if len(path) == 1:
-        return path
-    seg_a, seg_b = path[:-1], path[1:]
-    ab = seg_b - seg_a
-    denom = np.maximum(np.sum(ab * ab, axis=1), 1e-12)
-    t = np.clip(np.sum((np.array(here) - seg_a) * ab, axis=1) / denom, 0.0, 1.0)
-    proj = seg_a + t[:, None] * ab
-    k = int(np.argmin(np.hypot(*(proj - np.array(here)).T)))
-    rest = path[k + 1 :]
-    far = np.hypot(rest[:, 0] - here[0], rest[:, 1] - here[1]) > skip
-    if len(rest) and not far.any():
-        return rest[-1:]
-    # Keep from the first point beyond ``skip`` on.
-    first = int(np.argmax(far)) if len(rest) else 0
-    return rest[first:] if len(rest) else path[-1:]
+    """Douglas-Peucker: the points of ``points`` (n, 2) needed to keep every point within
+    ``tolerance`` of the result (the core's ``simplify_path``)."""
+    return _core.simplify_path(np.asarray(points, dtype=np.float64).reshape(-1, 2), tolerance)
 
 
 class Commander:
@@ -268,16 +210,16 @@ class Commander:
 
         cfg = self.cfg
         here = (float(pose[0]), float(pose[1]))
-        ahead = _path_ahead(path, here, skip=0.25)
-        wanted = simplify_path(ahead, cfg.path_tolerance)
+        ahead = _core.path_ahead(np.asarray(path, dtype=np.float64).reshape(-1, 2), here, 0.25)
+        wanted = _core.simplify_path(ahead, cfg.path_tolerance)
         truncated = len(wanted) > cfg.max_waypoints
         wanted = wanted[: cfg.max_waypoints]
         if self.state == "path" and self.sent_path is not None:
-            rest = _path_ahead(self.sent_path, here, skip=0.0)
+            rest = _core.path_ahead(self.sent_path, here, 0.0)
             line = np.vstack([np.array([here]), rest])
             same = (
-                float(np.max(_point_polyline_distance(wanted, line))) <= cfg.resend_distance
-                and float(np.max(_point_polyline_distance(rest, np.vstack([np.array([here]), wanted]))))
+                float(np.max(_core.distances_to_polyline(wanted, line))) <= cfg.resend_distance
+                and float(np.max(_core.distances_to_polyline(rest, np.vstack([np.array([here]), wanted]))))
                 <= cfg.resend_distance
                 and math.dist(wanted[-1], self.sent_path[-1]) <= cfg.resend_distance
             )

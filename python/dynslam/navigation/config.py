@@ -1,12 +1,17 @@
 """The parameters of navigation (:class:`NavigationConfig`), apart from the decisions that use
 them (:mod:`dynslam.navigation.navigator`), so that the drivers' configs can hold them without
-the navigator."""
+the navigator. The velocity check's defaults are the core's (``_core.AvoidConfig``), written
+once there."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dynslam import _core
+
 __all__ = ["NavigationConfig"]
+
+_AVOID = _core.AvoidConfig()
 
 
 @dataclass
@@ -14,7 +19,7 @@ class NavigationConfig:
     """Parameters of navigation. The defaults suit a 0.6 m holonomic platform among walkers."""
 
     #: Radius of the robot's footprint (m).
-    robot_radius: float = 0.3
+    robot_radius: float = _AVOID.robot_radius
     #: Distance from obstacles out to which cells cost more (m).
     inflation_radius: float = 0.8
     #: Blobs in the map at most this big across (m) are kept ``small_obstacle_berth`` (m)
@@ -24,10 +29,10 @@ class NavigationConfig:
     small_obstacle_berth: float = 0.2
     #: Cruising speed (m/s) on a path, and acceleration (m/s²) of the platform.
     max_speed: float = 0.6
-    max_accel: float = 1.0
+    max_accel: float = _AVOID.max_accel
     #: Top speed (m/s) the velocity check may use to step out of a walker's way: walkers go
     #: 0.8-1.5 m/s, and one that catches up from behind cannot be escaped at cruising speed.
-    evade_speed: float = 1.0
+    evade_speed: float = _AVOID.max_speed
     #: Pure-pursuit lookahead (m).
     lookahead: float = 0.6
     #: Distance (m) at which a goal counts as reached.
@@ -67,27 +72,26 @@ class NavigationConfig:
     #: it can be planned to.
     map_padding: float = 1.0
     #: Gap (m) the velocity check keeps from movers over its horizon (s).
-    avoid_margin: float = 0.25
-    avoid_horizon: float = 3.0
+    avoid_margin: float = _AVOID.margin
+    avoid_horizon: float = _AVOID.horizon
     #: Seconds of a step aside checked against walls: long enough not to back into a corner.
-    avoid_evade_static_horizon: float = 1.5
+    avoid_evade_static_horizon: float = _AVOID.evade_static_horizon
     #: Whether the velocity check also judges each step aside held briefly and then braked.
-    avoid_braking: bool = True
+    avoid_braking: bool = _AVOID.braking
     #: The flow map: where and which way tracked objects have been seen moving, in cells of
     #: ``flow_resolution`` m, each steering predictions once it has seen ``flow_min_seconds``
     #: of motion. The velocity check foresees each mover along the ways others took as well
     #: as straight on, with weight ``avoid_flow_weight`` (0 switches it off).
     flow_resolution: float = 0.2
     flow_min_seconds: float = 1.0
-    avoid_flow_weight: float = 1.0
-    #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``).
-    #: 0 where every cycle's command acts at once (the simulator: 1.0 there collided more, 15
-    #: against 12 in 40 explore runs); the live loop, whose radio passes a velocity about every
-    #: half second, sets 1.0 in its ``LiveConfig.navigation`` default.
-    avoid_commit_weight: float = 0.0
+    avoid_flow_weight: float = _AVOID.flow_weight
+    #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``):
+    #: 0 where every cycle's command acts at once (the simulator); the live loop, whose radio
+    #: passes a velocity about every half second, sets 1.0 in its ``LiveConfig.navigation``.
+    avoid_commit_weight: float = _AVOID.commit_weight
     #: Whether the velocity check foresees a mover heading for a wall stopping there rather
     #: than walking through it.
-    avoid_stop_at_walls: bool = True
+    avoid_stop_at_walls: bool = _AVOID.stop_at_walls
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1
     #: Extra berth (m per m/s of a mover's speed) its footprint gets in the navigation map: a

@@ -35,11 +35,6 @@ from dynslam.perception.detection import DynamicObject
 
 __all__ = ["NavStep", "Navigator"]
 
-#: Most cells the navigation map may have (4 x 10^7: 316 m square at 5 cm), so that a goal
-#: typed far off the map is an error and not a request for terabytes.
-MAX_MAP_CELLS = 40_000_000
-
-
 @dataclass
 class NavStep:
     """What :meth:`Navigator.step` decided."""
@@ -91,7 +86,6 @@ class Navigator:
         self.goal_history: list[tuple[float, float]] = [] if goal is None else [goal]
         self.stop_points: list[tuple[float, float]] = []
         self._map: Any = None
-        self._static_lethal: np.ndarray | None = None
         self._path: np.ndarray | None = None
         self._index = 0
         self._last_plan = -math.inf
@@ -106,48 +100,44 @@ class Navigator:
         self._excluded: list[tuple[float, float, float]] = []
         #: Where and which way tracked objects have been seen moving (see ``flow_resolution``).
         self.flow = _core.FlowMap(self.config.flow_resolution, self.config.flow_min_seconds)
+        cfg = self.config
+        # The velocity check's settings, checked once here.
+        self._avoid = _core.AvoidConfig(
+            robot_radius=cfg.robot_radius,
+            margin=cfg.avoid_margin,
+            horizon=cfg.avoid_horizon,
+            max_speed=cfg.evade_speed,
+            max_accel=cfg.max_accel,
+            evade_static_horizon=cfg.avoid_evade_static_horizon,
+            braking=cfg.avoid_braking,
+            flow_weight=cfg.avoid_flow_weight,
+            commit_weight=cfg.avoid_commit_weight,
+            stop_at_walls=cfg.avoid_stop_at_walls,
+        )
         self._last_stamp: float | None = None
 
     # --- the map ---------------------------------------------------------------------------
 
     def set_map(self, grid: Any, extra_points: Sequence[tuple[float, float]] = ()) -> None:
-        """Builds the navigation map from an occupancy grid (``classify()``, ``origin``,
-        ``resolution``), padded with unknown space by ``map_padding`` and so as to hold
-        ``extra_points`` and the goal."""
+        """Builds the navigation map from an occupancy grid (a ``_core.OccupancyGrid``, or
+        anything with ``classify()``, ``origin`` and ``resolution``), padded with unknown space
+        by ``map_padding`` and so as to hold ``extra_points`` and the goal. A goal too far off
+        the mapped area (a map of more than 4 x 10^7 cells) is an error."""
         cfg = self.config
-        cells = grid.classify()
-        res = float(grid.resolution)
-        ox, oy = grid.origin
-        h, w = cells.shape
-        xs = [ox, ox + w * res]
-        ys = [oy, oy + h * res]
-        for p in [*extra_points, *([self.target_goal] if self.target_goal else [])]:
-            xs.append(p[0])
-            ys.append(p[1])
-        pad = cfg.map_padding
-        x0 = math.floor((min(xs) - pad - ox) / res)
-        y0 = math.floor((min(ys) - pad - oy) / res)
-        x1 = math.ceil((max(xs) + pad - ox) / res)
-        y1 = math.ceil((max(ys) + pad - oy) / res)
-        if (x1 - x0) * (y1 - y0) > MAX_MAP_CELLS:
-            raise DynslamError(
-                f"navigation map: the goal {self.target_goal} and extra points lie too far from the "
-                f"mapped area ({(x1 - x0)} x {(y1 - y0)} cells of {res} m; at most {MAX_MAP_CELLS})"
+        include = [(float(p[0]), float(p[1])) for p in [*extra_points, *([self.target_goal] if self.target_goal else [])]]
+        try:
+            self._map = _core.NavMap.from_grid(
+                grid,
+                cfg.map_padding,
+                include,
+                robot_radius=cfg.robot_radius,
+                inflation_radius=cfg.inflation_radius,
+                unknown=cfg.unknown_cost,
+                small_obstacle_size=cfg.small_obstacle_size,
+                small_obstacle_berth=cfg.small_obstacle_berth,
             )
-        left, bottom = -x0, -y0
-        padded = np.pad(cells, ((bottom, y1 - h), (left, x1 - w)), constant_values=-1)
-        origin = [ox - left * res, oy - bottom * res]
-        self._map = _core.NavMap.from_classes(
-            np.ascontiguousarray(padded, dtype=np.int8),
-            res,
-            origin,
-            robot_radius=cfg.robot_radius,
-            inflation_radius=cfg.inflation_radius,
-            unknown=cfg.unknown_cost,
-            small_obstacle_size=cfg.small_obstacle_size,
-            small_obstacle_berth=cfg.small_obstacle_berth,
-        )
-        self._static_lethal = np.ascontiguousarray(self._map.lethal(), dtype=np.uint8)
+        except _core.DynslamError as e:
+            raise DynslamError(f"goal {self.target_goal}: {e}") from None
         self._frontier_cells = None
 
     @property
@@ -398,8 +388,8 @@ class Navigator:
     def _path_blocked(self) -> bool:
         """Whether the path's next 3 m cross a lethal cell (a wall seen anew, an object)."""
         assert self._path is not None
-        ahead = self._path[self._index : self._index + 30]
-        return any(not self._map.is_free(float(x), float(y)) for x, y in ahead[1:])
+        ahead = self._path[self._index + 1 : self._index + 30]
+        return self._map.first_blocked(ahead) is not None
 
     def _follow(self, here: tuple[float, float]) -> tuple[float, float]:
         cfg = self.config
@@ -443,25 +433,8 @@ class Navigator:
             ],
             dtype=np.float64,
         ).reshape(-1, 6)
+        # The flow map is read only where its weight is above 0 (the core skips it otherwise).
         vx, vy, _clearance, evasive = _core.choose_velocity(
-            here,
-            current,
-            wanted,
-            movers,
-            executing,
-            self._static_lethal,
-            self._map.origin,
-            self._map.resolution,
-            flow=self.flow if cfg.avoid_flow_weight > 0 else None,
-            robot_radius=cfg.robot_radius,
-            margin=cfg.avoid_margin,
-            horizon=cfg.avoid_horizon,
-            max_speed=cfg.evade_speed,
-            max_accel=cfg.max_accel,
-            evade_static_horizon=cfg.avoid_evade_static_horizon,
-            braking=cfg.avoid_braking,
-            flow_weight=cfg.avoid_flow_weight,
-            commit_weight=cfg.avoid_commit_weight,
-            stop_at_walls=cfg.avoid_stop_at_walls,
+            self._map, here, current, wanted, movers, executing, self.flow, self._avoid
         )
         return NavStep((vx, vy), self._path, replan, stopped, evasive)

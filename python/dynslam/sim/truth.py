@@ -4,7 +4,6 @@ starts, the collisions between its footprint and the movers', and the static wor
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable, Sequence
 from typing import Any
@@ -34,19 +33,12 @@ COLLISION_GAP = 0.1
 
 def start_pose(sim: _core.Simulator) -> tuple[float, float, float]:
     """The scenario's sensor pose, or the start of its scripted sensor path."""
-    sensor = json.loads(sim.spec_json()).get("sensor", {})
-    path = sensor.get("path") or []
-    if len(path) >= 1:
-        return (float(path[0][0]), float(path[0][1]), 0.0)
-    pose = sensor.get("pose", [0.0, 0.0, 0.0])
-    return (float(pose[0]), float(pose[1]), float(pose[2]))
+    return sim.start_pose
 
 
 def cart_sizes(sim: _core.Simulator) -> dict[int, tuple[float, float]]:
     """(length, width) of each cart of the world, by mover id."""
-    kinds = sim.mover_kinds()
-    movers = json.loads(sim.spec_json()).get("movers", [])
-    return {i: (float(m["size"][0]), float(m["size"][1])) for i, m in enumerate(movers) if kinds[i] == "cart"}
+    return {int(m["id"]): (float(m["size"][0]), float(m["size"][1])) for m in sim.movers() if m["kind"] == "cart"}
 
 
 def footprint_gap(
@@ -109,7 +101,7 @@ class StaticTruth:
         self.clearance = sim.static_clearance(self.origin, self.width, self.height, res)
         self.robot_radius = robot_radius
         self.start = (float(start[0]), float(start[1]))
-        self.reachable = self._flood(self.clearance > robot_radius, self._cell(*self.start))
+        self.reachable = _core.flood_fill(np.ascontiguousarray(self.clearance > robot_radius), self._cell(*self.start))
 
     def _cell(self, x: float, y: float) -> tuple[int, int]:
         ix = int(math.floor((x - self.origin[0]) / self.RESOLUTION))
@@ -120,26 +112,6 @@ class StaticTruth:
         """Distance (m) from (x, y) to the nearest static obstacle, to the grid's 0.1 m."""
         ix, iy = self._cell(x, y)
         return float(self.clearance[iy, ix])
-
-    @staticmethod
-    def _flood(free: np.ndarray, seed: tuple[int, int]) -> np.ndarray:
-        """Cells of ``free`` 4-connected to ``seed`` (a breadth-first fill)."""
-        from collections import deque
-
-        h, w = free.shape
-        out = np.zeros_like(free, dtype=bool)
-        ix, iy = seed
-        if not free[iy, ix]:
-            return out
-        out[iy, ix] = True
-        queue = deque([(ix, iy)])
-        while queue:
-            x, y = queue.popleft()
-            for nx, ny in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
-                if 0 <= nx < w and 0 <= ny < h and free[ny, nx] and not out[ny, nx]:
-                    out[ny, nx] = True
-                    queue.append((nx, ny))
-        return out
 
     def shortest_path_length(self, start: Sequence[float] | np.ndarray, goal: Sequence[float]) -> float | None:
         """Length (m) of the shortest path for the robot from ``start`` to ``goal`` in the static

@@ -97,10 +97,7 @@ def _truth(sim: _core.Simulator, seed: int, spec: dict, records: list[dict]) -> 
             "scan_interval": sim.interval,
             "noise": sim.noise,
         },
-        "movers": [
-            {"id": i, "kind": m["kind"], "name": m.get("name", ""), "body": m.get("body", "legs")}
-            for i, m in enumerate(spec.get("movers", []))
-        ],
+        "movers": [{k: m[k] for k in ("id", "kind", "name", "body")} for m in sim.movers()],
         "world": spec,
         "scans": records,
     }

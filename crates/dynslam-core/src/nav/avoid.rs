@@ -26,7 +26,7 @@
 use nalgebra::{Point2, Vector2};
 
 use crate::error::{finite, CoreError, Result};
-use crate::nav::FlowMap;
+use crate::nav::{FlowMap, NavMap};
 
 /// A moving object as the tracker predicts it: constant velocity from its current position.
 /// Its footprint is a capsule: the points within `radius` of the segment of `half_length` on
@@ -176,7 +176,19 @@ pub struct LethalCells<'a> {
     pub resolution: f64,
 }
 
-impl LethalCells<'_> {
+impl<'a> LethalCells<'a> {
+    /// The static lethal cells of a navigation map: walls and shelves inflated by the map's
+    /// robot radius, without the dynamic objects (the movers are checked on their own).
+    pub fn of_map(map: &'a NavMap) -> Self {
+        Self {
+            cells: map.static_lethal(),
+            width: map.width(),
+            height: map.height(),
+            origin: map.origin(),
+            resolution: map.resolution(),
+        }
+    }
+
     fn check(&self) -> Result<()> {
         if self.cells.len() != self.width.saturating_mul(self.height) {
             return Err(CoreError::LengthMismatch {
@@ -211,7 +223,9 @@ impl LethalCells<'_> {
     }
 }
 
-/// Settings of [`choose_velocity`].
+/// Settings of [`choose_velocity`]. The defaults are the ones the navigation runs with; the
+/// Python bindings expose them (`_core.AvoidConfig`) and the navigation's config reads them
+/// from there, so that they are written here only.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AvoidConfig {
     /// Radius of the robot's footprint (m). Default 0.3.
@@ -233,9 +247,11 @@ pub struct AvoidConfig {
     pub evade_static_horizon: f64,
     /// Seconds between the points of a roll-out. Default 0.1.
     pub step: f64,
-    /// Fastest speed of the robot (m/s). Default 0.6.
+    /// Fastest speed (m/s) the check may give the robot. Default 1.0, above its cruising speed
+    /// on a path: walkers go 0.8-1.5 m/s, and one that catches up from behind cannot be escaped
+    /// at 0.6 m/s.
     pub max_speed: f64,
-    /// Largest change of velocity per second (m/s²). Default 0.8.
+    /// Largest change of velocity per second (m/s²), the platform's. Default 1.0.
     pub max_accel: f64,
     /// Directions tried around the circle. Default 16.
     pub directions: usize,
@@ -249,8 +265,11 @@ pub struct AvoidConfig {
     /// [`choose_velocity`]). Default true.
     pub braking: bool,
     /// Weight of the change from the previous cycle's step aside (in units of the top speed,
-    /// squared) in a candidate's cost. Default 1.0: as much as deviating from the wanted
-    /// velocity, so that the robot commits to a side.
+    /// squared) in a candidate's cost. Default 0.0, for a robot whose every cycle's command acts
+    /// at once (the simulator: 1.0 there collided more, 15 against 12 in 40 explore runs). A robot
+    /// whose radio passes a velocity about every half second wants 1.0, as much as deviating
+    /// from the wanted velocity, so that it commits to a side instead of swinging across the
+    /// walker's way.
     pub commit_weight: f64,
     /// Whether a straight-on prediction stops where it would walk from free space into a
     /// lethal cell (see `stop_at_walls`). Default true.
@@ -266,13 +285,13 @@ impl Default for AvoidConfig {
             static_horizon: 0.6,
             evade_static_horizon: 1.5,
             step: 0.1,
-            max_speed: 0.6,
-            max_accel: 0.8,
+            max_speed: 1.0,
+            max_accel: 1.0,
             directions: 16,
             flow_weight: 1.0,
             flow_max_turn: 3.0,
             braking: true,
-            commit_weight: 1.0,
+            commit_weight: 0.0,
             stop_at_walls: true,
         }
     }
@@ -683,6 +702,22 @@ mod tests {
         let choice = standing(Point2::origin(), &movers, Some(&lethal), None, &c)
         .expect("ok");
         assert!(choice.velocity.y < 0.0, "{choice:?}");
+    }
+
+    #[test]
+    fn the_walls_of_a_navigation_map_are_its_static_lethal_cells() {
+        // Occupied cells along y >= 0.8 (0.1 m cells from (-5, -5)), lethal within 0.3 m.
+        let values: Vec<i8> = (0..100 * 100).map(|i| if (i / 100) as f64 * 0.1 - 5.0 >= 0.8 { 100 } else { 0 }).collect();
+        let mut map = NavMap::from_classes(&values, 100, 100, 0.1, Point2::new(-5.0, -5.0), crate::nav::NavConfig::default())
+            .expect("valid");
+        // A person stamped on the robot's other side is not a wall to the velocity check.
+        let person = crate::nav::DynamicFootprint::new(Point2::new(0.0, -0.8), 0.3, Vector2::zeros());
+        map.set_dynamic_objects(&[person], 0.0, 0.25).expect("ok");
+        let lethal = LethalCells::of_map(&map);
+        assert!(lethal.lethal(Point2::new(0.0, 0.6)) && !lethal.lethal(Point2::new(0.0, -0.8)));
+        let movers = [walker(2.5, 0.0, -1.2, 0.0)];
+        let choice = standing(Point2::origin(), &movers, Some(&lethal), None, &AvoidConfig::default()).expect("ok");
+        assert!(choice.evasive && choice.velocity.y < 0.0, "{choice:?}");
     }
 
     #[test]

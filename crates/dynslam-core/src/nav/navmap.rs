@@ -31,6 +31,9 @@ pub const FREE: i8 = 0;
 /// ROS value of an occupied cell.
 pub const OCCUPIED: i8 = 100;
 
+/// Most cells of a map [`NavMap::padded`] builds (4 · 10^7: a 316 m square at 5 cm).
+pub const MAX_PADDED_CELLS: usize = 40_000_000;
+
 /// A path planned by [`NavMap::plan`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
@@ -55,6 +58,8 @@ pub struct NavMap {
     classes: Vec<i8>,
     distance: Vec<f32>,
     static_cost: Vec<f32>,
+    /// 1 where the static layer is lethal: what the velocity check keeps the robot out of.
+    static_lethal: Vec<u8>,
     cost: Vec<f32>,
     weight: Vec<f32>,
     dynamic: Vec<bool>,
@@ -66,6 +71,79 @@ impl NavMap {
     /// ([`OccupancyGrid::classify`]).
     pub fn from_grid(grid: &OccupancyGrid, config: NavConfig) -> Result<Self> {
         Self::from_classes(&grid.classify(), grid.width(), grid.height(), grid.resolution(), grid.origin(), config)
+    }
+
+    /// The map of an occupancy grid grown with unknown cells to hold `include` (the goal, the
+    /// robot) with `padding` m (finite, `>= 0`) of unknown space around them and around the
+    /// grid: beyond the mapped area's edge lie frontiers, and goals beyond it can be planned to.
+    /// See [`NavMap::padded`].
+    pub fn from_grid_padded(grid: &OccupancyGrid, include: &[Point2<f64>], padding: f64, config: NavConfig) -> Result<Self> {
+        Self::padded(&grid.classify(), grid.width(), grid.height(), grid.resolution(), grid.origin(), include, padding, config)
+    }
+
+    /// [`NavMap::from_classes`] of `values` grown with unknown cells, whole cells on every side,
+    /// to cover the values' extent and every point of `include`, each with `padding` m
+    /// (finite, `>= 0`) to spare. At most [`MAX_PADDED_CELLS`]: a goal typed far off the map
+    /// is an error, not a request for gigabytes.
+    #[allow(clippy::too_many_arguments)] // from_classes' inputs and the two of the padding
+    pub fn padded(
+        values: &[i8],
+        width: usize,
+        height: usize,
+        resolution: f64,
+        origin: Point2<f64>,
+        include: &[Point2<f64>],
+        padding: f64,
+        config: NavConfig,
+    ) -> Result<Self> {
+        finite_at_least("padding", padding, 0.0, "a distance >= 0 m")?;
+        finite("origin.x", origin.x)?;
+        finite("origin.y", origin.y)?;
+        finite_at_least("resolution", resolution, f64::MIN_POSITIVE, "a cell size > 0 m")?;
+        let (mut lo, mut hi) = (origin, Point2::new(origin.x + width as f64 * resolution, origin.y + height as f64 * resolution));
+        for (i, p) in include.iter().enumerate() {
+            finite(&format!("include[{i}].x"), p.x)?;
+            finite(&format!("include[{i}].y"), p.y)?;
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        // Cell offsets of the grown map's corners from the values' cell (0, 0).
+        let x0 = ((lo.x - padding - origin.x) / resolution).floor();
+        let y0 = ((lo.y - padding - origin.y) / resolution).floor();
+        let x1 = ((hi.x + padding - origin.x) / resolution).ceil();
+        let y1 = ((hi.y + padding - origin.y) / resolution).ceil();
+        let cells = (x1 - x0) * (y1 - y0);
+        if !(cells <= MAX_PADDED_CELLS as f64) {
+            return Err(CoreError::OutOfRange {
+                field: "navigation map cells".into(),
+                value: cells,
+                expected: format!(
+                    "at most {MAX_PADDED_CELLS}: the points to include lie too far from the mapped area ({} x {} cells of {resolution} m)",
+                    x1 - x0,
+                    y1 - y0
+                ),
+            });
+        }
+        if values.len() != width.saturating_mul(height) {
+            return Err(CoreError::LengthMismatch {
+                what: "navigation map",
+                left_name: "width * height",
+                left: width.saturating_mul(height),
+                right_name: "values",
+                right: values.len(),
+            });
+        }
+        // Within the bound just checked, and x0, y0 <= 0 <= the values' extent <= x1, y1.
+        let (left, bottom) = ((-x0) as usize, (-y0) as usize);
+        // Never narrower than the values, whatever the rounding of far-off origins.
+        let (w, h) = (((x1 - x0) as usize).max(left + width), ((y1 - y0) as usize).max(bottom + height));
+        let mut grown = vec![UNKNOWN; w * h];
+        for (row, src) in values.chunks_exact(width.max(1)).enumerate() {
+            let start = (row + bottom) * w + left;
+            grown[start..start + width].copy_from_slice(src);
+        }
+        let grown_origin = Point2::new(origin.x - left as f64 * resolution, origin.y - bottom as f64 * resolution);
+        Self::from_classes(&grown, w, h, resolution, grown_origin, config)
     }
 
     /// The map of raw ROS occupancy values (row-major, row 0 at the bottom, `origin` the world
@@ -155,6 +233,7 @@ impl NavMap {
             })
             .collect();
         let weight = static_cost.iter().map(|&c| if c.is_finite() { config.weight(c) } else { f32::INFINITY }).collect();
+        let static_lethal = static_cost.iter().map(|c| u8::from(c.is_infinite())).collect();
         Ok(Self {
             config,
             width,
@@ -165,6 +244,7 @@ impl NavMap {
             distance,
             cost: static_cost.clone(),
             static_cost,
+            static_lethal,
             weight,
             dynamic: vec![false; n],
             dynamic_cells: Vec::new(),
@@ -211,6 +291,11 @@ impl NavMap {
     /// Whether each cell is lethal (row-major).
     pub fn lethal_mask(&self) -> Vec<bool> {
         self.cost.iter().map(|c| c.is_infinite()).collect()
+    }
+    /// Whether each cell of the static layer (the map without dynamic objects) is lethal, 1 or
+    /// 0, row-major.
+    pub fn static_lethal(&self) -> &[u8] {
+        &self.static_lethal
     }
     /// Cells currently stamped by dynamic objects.
     pub fn dynamic_cell_count(&self) -> usize {
@@ -268,6 +353,20 @@ impl NavMap {
         finite("point.x", p.x)?;
         finite("point.y", p.y)?;
         Ok(self.world_to_cell(p).is_some_and(|(ix, iy)| !self.is_lethal_cell(ix, iy)))
+    }
+
+    /// The index of the first of `points` where the robot may not stand (off the map or
+    /// lethal, dynamic objects included), or `None` when it may stand at every one. Errors on
+    /// a non-finite point, naming it.
+    pub fn first_blocked(&self, points: &[Point2<f64>]) -> Result<Option<usize>> {
+        for (i, &p) in points.iter().enumerate() {
+            finite(&format!("points[{i}].x"), p.x)?;
+            finite(&format!("points[{i}].y"), p.y)?;
+            if !self.world_to_cell(p).is_some_and(|(ix, iy)| !self.is_lethal_cell(ix, iy)) {
+                return Ok(Some(i));
+            }
+        }
+        Ok(None)
     }
 
     /// The cheapest path from `start` to `goal` (world points) with `planner`'s buffers, or
@@ -440,6 +539,42 @@ pub(crate) mod tests {
             }
         }
         NavMap::from_classes(&v, w, h, 0.1, Point2::new(0.0, 0.0), config).expect("valid map")
+    }
+
+    #[test]
+    fn a_padded_map_holds_the_grid_and_the_points_with_unknown_space_around() {
+        let c = NavConfig::default();
+        // 2 x 2 cells of 0.25 m at the origin: free, occupied / free, free (row 0 first).
+        let values = [0, 100, 0, 0];
+        let m = NavMap::padded(&values, 2, 2, 0.25, Point2::origin(), &[Point2::new(1.0, -1.0)], 0.5, c).expect("ok");
+        assert_eq!((m.width(), m.height()), (8, 10));
+        assert_eq!(m.origin(), Point2::new(-0.5, -1.5));
+        let class = |ix: usize, iy: usize| m.classes()[iy * m.width() + ix];
+        assert_eq!((class(2, 6), class(3, 6), class(2, 7), class(3, 7)), (FREE, OCCUPIED, FREE, FREE));
+        assert_eq!(m.classes().iter().filter(|&&v| v == UNKNOWN).count(), 8 * 10 - 4);
+        // The same cells of the world as the unpadded map.
+        assert_eq!(m.world_to_cell(Point2::new(0.3, 0.1)), Some((3, 6)));
+        // Nothing to include and no padding: the values as they are.
+        let bare = NavMap::padded(&values, 2, 2, 0.25, Point2::origin(), &[], 0.0, c).expect("ok");
+        assert_eq!((bare.width(), bare.height(), bare.classes()), (2, 2, &[0i8, 100, 0, 0][..]));
+        assert_eq!(bare.static_lethal().iter().filter(|&&l| l == 1).count(), bare.lethal_mask().iter().filter(|&&l| l).count());
+        let far = NavMap::padded(&values, 2, 2, 0.25, Point2::origin(), &[Point2::new(1e9, 0.0)], 0.5, c).expect_err("far");
+        assert!(far.to_string().contains("too far from the mapped area"), "{far}");
+        for (include, padding, field) in [
+            (Point2::new(f64::NAN, 0.0), 0.5, "include[0].x"),
+            (Point2::new(0.0, 0.0), -1.0, "padding"),
+            (Point2::new(0.0, 0.0), f64::INFINITY, "padding"),
+        ] {
+            let err = NavMap::padded(&values, 2, 2, 0.25, Point2::origin(), &[include], padding, c).expect_err("bad");
+            assert!(err.to_string().contains(field), "{err}");
+        }
+        assert!(NavMap::padded(&values[..3], 2, 2, 0.25, Point2::origin(), &[], 0.5, c).is_err());
+        // The occupied cell is lethal, the unknown ones around it cost but are not.
+        let at = |x: f64, y: f64| Point2::new(x, y);
+        assert_eq!(m.first_blocked(&[at(-0.4, -1.4), at(0.3, 0.1), at(0.05, 0.05)]), Ok(Some(1)));
+        assert_eq!(m.first_blocked(&[at(-0.4, -1.4), at(9.0, 0.0)]), Ok(Some(1)), "off the map");
+        assert_eq!(m.first_blocked(&[at(-0.4, -1.4)]), Ok(None));
+        assert!(m.first_blocked(&[at(0.0, f64::NAN)]).unwrap_err().to_string().contains("points[0].y"));
     }
 
     fn small() -> NavConfig {

@@ -1,5 +1,7 @@
 //! Geometry of a path being followed: the distance from a point to the part of the path still
-//! ahead, and the first place where the path comes too close to an object (the 0.5 m rule).
+//! ahead, the first place where the path comes too close to an object (the 0.5 m rule), the
+//! part of a path still ahead of the robot, and how far points lie from a polyline (whether
+//! two paths are the same path).
 //!
 //! Both queries walk the segments from a progress index onwards, O(segments · points), and skip
 //! a segment at once when its bounding box is farther than the clearance from every point's;
@@ -43,7 +45,7 @@ pub struct Conflict {
     pub distance: f64,
 }
 
-fn check_points(name: &str, points: &[Point2<f64>]) -> Result<()> {
+pub(crate) fn check_points(name: &str, points: &[Point2<f64>]) -> Result<()> {
     for (i, p) in points.iter().enumerate() {
         finite(&format!("{name}[{i}].x"), p.x)?;
         finite(&format!("{name}[{i}].y"), p.y)?;
@@ -132,6 +134,44 @@ pub fn first_conflict(
     Ok(None)
 }
 
+/// The distance from each of `points` to the polyline `line` (its segments, or its one point).
+/// Errors on a non-finite point, or an empty `line` with points to measure.
+pub fn distances_to_polyline(points: &[Point2<f64>], line: &[Point2<f64>]) -> Result<Vec<f64>> {
+    check_points("points", points)?;
+    check_points("line", line)?;
+    if line.is_empty() && !points.is_empty() {
+        return Err(CoreError::OutOfRange {
+            field: "line".into(),
+            value: 0.0,
+            expected: "a polyline of at least one point".into(),
+        });
+    }
+    Ok(points
+        .iter()
+        .map(|&p| segments(line, 0).map(|(_, a, b)| nearest_on_segment(p, a, b).1).fold(f64::INFINITY, f64::min))
+        .collect())
+}
+
+/// The part of `path` ahead of the robot at `here`: the points after the segment nearest to
+/// it (the first of equally near ones), less those within `skip` m of it, of which the last is
+/// kept if all are. A path of one point is its own rest; an empty path has none. Errors on a
+/// non-finite point or a negative `skip`.
+pub fn path_ahead(path: &[Point2<f64>], here: Point2<f64>, skip: f64) -> Result<Vec<Point2<f64>>> {
+    finite_at_least("skip", skip, 0.0, "a distance >= 0 m")?;
+    let Some(near) = distance_to_path(path, 0, here)? else {
+        return Ok(Vec::new());
+    };
+    if path.len() == 1 {
+        return Ok(path.to_vec());
+    }
+    let rest = &path[near.segment + 1..];
+    // Points within `skip` are where the robot already is: sending them makes it turn back.
+    Ok(match rest.iter().position(|p| (p - here).norm() > skip) {
+        Some(first) => rest[first..].to_vec(),
+        None => rest[rest.len() - 1..].to_vec(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -174,5 +214,40 @@ mod tests {
         let mut bad = path.clone();
         bad[4].x = f64::NAN;
         assert!(first_conflict(&bad, 0, &people, 0.5).unwrap_err().to_string().contains("path[4].x"));
+    }
+
+    #[test]
+    fn distances_to_a_polyline() {
+        let l = [Point2::new(0.0, 0.0), Point2::new(2.0, 0.0), Point2::new(2.0, 2.0)];
+        let p = [Point2::new(1.0, 0.5), Point2::new(3.0, 1.0), Point2::new(-1.0, 0.0), Point2::new(2.0, 2.0)];
+        let d = distances_to_polyline(&p, &l).expect("ok");
+        for (got, want) in d.iter().zip([0.5, 1.0, 1.0, 0.0]) {
+            assert!((got - want).abs() < 1e-12, "{d:?}");
+        }
+        let d = distances_to_polyline(&p[..1], &l[..1]).expect("ok");
+        assert!((d[0] - 1.25f64.sqrt()).abs() < 1e-12, "one point is a polyline too");
+        assert_eq!(distances_to_polyline(&[], &[]), Ok(Vec::new()));
+        assert!(distances_to_polyline(&p, &[]).unwrap_err().to_string().contains("line"));
+        let bad = [Point2::new(0.0, f64::NAN)];
+        assert!(distances_to_polyline(&bad, &l).unwrap_err().to_string().contains("points[0].y"));
+        assert!(distances_to_polyline(&p, &bad).unwrap_err().to_string().contains("line[0].y"));
+    }
+
+    #[test]
+    fn the_path_ahead_of_the_robot() {
+        let path = line();
+        let ahead = path_ahead(&path, Point2::new(3.4, 0.3), 0.0).expect("ok");
+        assert_eq!(ahead, path[4..].to_vec(), "after the segment 3-4 the robot is on");
+        // The points within skip are dropped, but never the last.
+        let ahead = path_ahead(&path, Point2::new(3.9, 0.0), 0.25).expect("ok");
+        assert_eq!(ahead, path[5..].to_vec());
+        assert_eq!(path_ahead(&path, Point2::new(9.9, 0.0), 5.0).expect("ok"), vec![path[10]]);
+        assert_eq!(path_ahead(&path[..1], Point2::new(5.0, 5.0), 0.0).expect("ok"), vec![path[0]]);
+        assert_eq!(path_ahead(&[], Point2::new(5.0, 5.0), 0.0), Ok(Vec::new()));
+        // Equally near two segments (a corner): the first.
+        let corner = [Point2::new(0.0, 0.0), Point2::new(1.0, 0.0), Point2::new(1.0, 1.0)];
+        assert_eq!(path_ahead(&corner, Point2::new(1.5, -0.5), 0.0).expect("ok"), corner[1..].to_vec());
+        assert!(path_ahead(&path, Point2::new(0.0, 0.0), -1.0).unwrap_err().to_string().contains("skip"));
+        assert!(path_ahead(&path, Point2::new(f64::NAN, 0.0), 0.0).is_err());
     }
 }

@@ -6,6 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoreError, Result};
+use crate::geometry::Pose2;
 
 /// A whole scenario: the world, its movers, the lidar and how the sensor moves.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -135,6 +136,17 @@ pub struct SensorSpec {
     /// are labelled static structure. Empty (the default) for none. The laser must lie outside it.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub body: Vec<[f64; 2]>,
+}
+
+impl SensorSpec {
+    /// Where a commanded robot starts: the first point of the scripted path facing +x, or
+    /// `pose` when there is no path.
+    pub fn start_pose(&self) -> Pose2 {
+        match self.path.first() {
+            Some(&[x, y]) => Pose2::new(x, y, 0.0),
+            None => Pose2::new(self.pose[0], self.pose[1], self.pose[2]),
+        }
+    }
 }
 
 impl Default for SensorSpec {
@@ -499,6 +511,14 @@ fn polygon_contains_origin(points: &[[f64; 2]]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_commanded_robot_starts_at_the_pose_or_the_path_s_first_point() {
+        let mut sensor = SensorSpec { pose: [1.0, 2.0, 0.5], ..SensorSpec::default() };
+        assert_eq!(sensor.start_pose(), Pose2::new(1.0, 2.0, 0.5));
+        sensor.path = vec![[3.0, 4.0], [5.0, 4.0]];
+        assert_eq!(sensor.start_pose(), Pose2::new(3.0, 4.0, 0.0));
+    }
 
     #[test]
     fn minimal_toml_parses_with_defaults() {
