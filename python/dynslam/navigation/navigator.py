@@ -124,7 +124,8 @@ class Navigator:
         by ``map_padding`` and so as to hold ``extra_points`` and the goal. A goal too far off
         the mapped area (a map of more than 4 x 10^7 cells) is an error."""
         cfg = self.config
-        include = [(float(p[0]), float(p[1])) for p in [*extra_points, *([self.target_goal] if self.target_goal else [])]]
+        points = [*extra_points, *([self.target_goal] if self.target_goal else [])]
+        include = [(float(p[0]), float(p[1])) for p in points]
         try:
             self._map = _core.NavMap.from_grid(
                 grid,
@@ -136,8 +137,9 @@ class Navigator:
                 small_obstacle_size=cfg.small_obstacle_size,
                 small_obstacle_berth=cfg.small_obstacle_berth,
             )
-        except _core.DynslamError as e:
-            raise DynslamError(f"goal {self.target_goal}: {e}") from None
+        except DynslamError as e:
+            # The core names the field; the points (the goal among them) say which request.
+            raise DynslamError(f"navigation map holding {include}: {e}") from None
         self._frontier_cells = None
 
     @property
