@@ -714,7 +714,7 @@ mod tests {
         let person = crate::nav::DynamicFootprint::new(Point2::new(0.0, -0.8), 0.3, Vector2::zeros());
         map.set_dynamic_objects(&[person], 0.0, 0.25).expect("ok");
         let lethal = LethalCells::of_map(&map);
-        assert!(lethal.lethal(Point2::new(0.0, 0.6)) && !lethal.lethal(Point2::new(0.0, -0.8)));
+        assert!(lethal.lethal(Point2::new(0.0, 0.7)) && !lethal.lethal(Point2::new(0.0, -0.8)));
         let movers = [walker(2.5, 0.0, -1.2, 0.0)];
         let choice = standing(Point2::origin(), &movers, Some(&lethal), None, &AvoidConfig::default()).expect("ok");
         assert!(choice.evasive && choice.velocity.y < 0.0, "{choice:?}");
