@@ -113,7 +113,8 @@ impl NavMap {
         let x1 = ((hi.x + padding - origin.x) / resolution).ceil();
         let y1 = ((hi.y + padding - origin.y) / resolution).ceil();
         let cells = (x1 - x0) * (y1 - y0);
-        if !(cells <= MAX_PADDED_CELLS as f64) {
+        // NaN where a far-off point overflows the cell counts.
+        if cells.is_nan() || cells > MAX_PADDED_CELLS as f64 {
             return Err(CoreError::OutOfRange {
                 field: "navigation map cells".into(),
                 value: cells,
