@@ -35,6 +35,7 @@ from dynslam.perception.detection import DynamicObject
 
 __all__ = ["NavStep", "Navigator"]
 
+
 @dataclass
 class NavStep:
     """What :meth:`Navigator.step` decided."""
@@ -101,7 +102,7 @@ class Navigator:
         #: Where and which way tracked objects have been seen moving (see ``flow_resolution``).
         self.flow = _core.FlowMap(self.config.flow_resolution, self.config.flow_min_seconds)
         cfg = self.config
-        # The velocity check's settings, checked once here.
+        # The velocity check's settings, checked once, at construction (as the config is read).
         self._avoid = _core.AvoidConfig(
             robot_radius=cfg.robot_radius,
             margin=cfg.avoid_margin,
