@@ -388,6 +388,9 @@ struct Pending {
     found: Vec<Candidate>,
 }
 
+/// Most returns of a scan that [`Detector::pose_breaks`]'s test asks the scan before about.
+const SEE_THROUGH_SAMPLES: usize = 256;
+
 /// The streaming detector: call [`Detector::update`] with each scan in order.
 #[derive(Debug, Clone)]
 pub struct Detector {
@@ -674,7 +677,10 @@ impl Detector {
         let Some(a) = self.history.back() else { return false };
         let origin = a.image.pose().position();
         let (mut seen, mut through) = (0usize, 0usize);
-        for p in &b.points {
+        // A share, not a per-point decision: a few hundred returns spread over the scan measure
+        // it to a few per cent, at a fraction of the cost of asking every return.
+        let stride = b.points.len().div_ceil(SEE_THROUGH_SAMPLES).max(1);
+        for p in b.points.iter().step_by(stride) {
             match a.image.evidence_around(p, self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin)) {
                 Evidence::Free => {
                     seen += 1;
