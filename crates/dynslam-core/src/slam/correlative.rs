@@ -20,7 +20,7 @@ use crate::geometry::Pose2;
 pub const MAX_DEPTH: usize = 8;
 
 /// The max-grids of a likelihood field, one per block size 2^h, quantised to a byte.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SearchGrid {
     origin: Point2<f64>,
     resolution: f64,

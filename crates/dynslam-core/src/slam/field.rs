@@ -20,7 +20,7 @@ use super::preprocess::Segment;
 pub const TILE: usize = 16;
 
 /// A capped squared-distance field on a grid, with the likelihood derived from it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct LikelihoodField {
     /// World position of the centre of cell (0, 0).
     origin: Point2<f64>,

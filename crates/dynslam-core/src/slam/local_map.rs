@@ -14,7 +14,7 @@ use crate::geometry::Pose2;
 /// The map's cells are laid out in its frame, whose world pose is [`LocalMap::frame`]: when
 /// the pose graph moves the keyframes the map was made of rigidly together, moving the frame
 /// is all it takes to follow them, with no rebuild.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct LocalMap {
     field: LikelihoodField,
     grid: SearchGrid,

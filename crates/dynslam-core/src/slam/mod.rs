@@ -47,7 +47,10 @@
 //! around the new keyframe from the keyframes nearby that matches tied to it (its own pass and
 //! the closures' maps); as the robot moves on through mapped space, around the reused
 //! keyframe from every pass within [`SlamConfig::local_keyframes`] × keyframe distance / 2,
-//! once it is three quarters of that from where the map was gathered. The keyframes near a
+//! once it is three quarters of that from where the map was gathered. A map gathered from the
+//! same keyframes while the graph has not moved since ([`PoseGraph::revision`]) is the same map,
+//! so the last few gathered are kept and taken again: a robot going round a mapped loop builds
+//! each of its maps once, not on every pass. The keyframes near a
 //! pose are found through a grid hash of their positions ([`spatial`]), for reuse, these maps
 //! and loop-closure candidates alike; a keyframe made after a reused one is tied to it in the
 //! graph. On a 25 m loop driven for an hour (`benches/soak.py`) the keyframes, graph and loop

@@ -1,5 +1,7 @@
 //! The streaming SLAM pipeline: scans in, laser poses out.
 
+use std::sync::Arc;
+
 use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3, U3};
 
 use super::config::SlamConfig;
@@ -152,6 +154,8 @@ pub struct Slam {
     /// The keyframes of the maps the last keyframe's loop closures were matched in (taken by
     /// the local map that follows them).
     closed_with: Vec<usize>,
+    /// Local maps gathered around places, as built, for the next pass by the same places.
+    gathered: MapCache,
 }
 
 /// The Hessian of a match in the laser frame of its pose, per scan point (`n` of them) and with
@@ -191,16 +195,21 @@ const CHAIN_CACHE: usize = 6;
 const INDEX_CELL: f64 = 1.0;
 /// A local map in mapped space is gathered anew once the reused keyframe is this share of
 /// [`Slam::local_radius`] from where it was gathered: the map still covers the view there (each
-/// keyframe's scan reaches far beyond its own position), and rebuilds stay rare enough (one in
-/// about 30 scans at 1 m/s and 10 Hz) not to set the 95th percentile of time per scan.
+/// keyframe's scan reaches far beyond its own position), and gatherings stay rare (one in about
+/// 30 scans at 1 m/s and 10 Hz; past the first pass taken from [`MapCache`], not built).
 const RECENTRE: f64 = 0.75;
 /// Room (m) on every side of the keyframes' extent a local map keeps for keyframes to come.
 const LOCAL_MARGIN: f64 = 5.0;
+/// Local maps gathered around places kept for reuse ([`MapCache`]). Going round a loop gathers
+/// a map about every 2.8 m ([`RECENTRE`]): 8 on the 25 m loop of `benches/soak.py`, so 12 hold
+/// every map of a loop of up to about 30 m, at about 1.3 MB each in the soak's room.
+const GATHERED_CACHE: usize = 12;
 
 /// A [`LocalMap`] made of some keyframes, and what it takes to keep it in step with the graph.
 #[derive(Debug, Clone)]
 struct Submap {
-    map: LocalMap,
+    /// Shared with the [`MapCache`] while neither has changed it (a change copies it first).
+    map: Arc<LocalMap>,
     /// The keyframes in it, with their poses in the map's frame (the first one's) when they
     /// were put in.
     members: Vec<(usize, Pose2)>,
@@ -224,7 +233,7 @@ impl Submap {
             segments.extend(keyframes[i].segments.iter().map(|(a, b)| (iso * a, iso * b)));
             list.push((i, rel));
         }
-        let map = LocalMap::build(&segments, frame, cfg.resolution, cfg.sigma, window, margin);
+        let map = Arc::new(LocalMap::build(&segments, frame, cfg.resolution, cfg.sigma, window, margin));
         Some(Self { map, members: list, block, centre: None })
     }
 
@@ -239,8 +248,9 @@ impl Submap {
             let d = between(rel, &between(&frame, &poses[*i]));
             (d.x * d.x + d.y * d.y).sqrt() < FOLLOW_TRANSLATION && d.theta.abs() < FOLLOW_ROTATION
         });
-        if kept {
-            self.map.set_frame(frame);
+        // A map shared with the cache is copied only if its frame really moves.
+        if kept && self.map.frame() != frame {
+            Arc::make_mut(&mut self.map).set_frame(frame);
         }
         kept
     }
@@ -250,11 +260,68 @@ impl Submap {
         let rel = between(&self.map.frame(), pose);
         let iso = rel.isometry();
         let segments: Vec<Segment> = keyframe.segments.iter().map(|(a, b)| (iso * a, iso * b)).collect();
-        if !self.map.insert(&segments) {
+        // Checked before the map is taken for a change: a refused keyframe copies nothing.
+        if !self.map.field().covers(&segments) || !Arc::make_mut(&mut self.map).insert(&segments) {
             return false;
         }
         self.members.push((k, rel));
         true
+    }
+
+    /// Whether the submap holds exactly the keyframes `members` (sorted).
+    fn holds(&self, members: &[usize]) -> bool {
+        self.members.len() == members.len() && self.members.iter().zip(members).all(|((a, _), b)| a == b)
+    }
+}
+
+/// Submaps as built, found again by their keyframes: a map of the same keyframes at the same
+/// graph revision ([`PoseGraph::revision`]) is the same map, cell for cell. In mapped space the
+/// graph stands still, so a robot going round and round builds each map of its round once, and
+/// the rebuilds (about 40 ms against 3-5 ms for a scan's match) stop setting the tail of the
+/// time per scan. Bounded: the least recently used map goes first.
+#[derive(Debug, Clone)]
+struct MapCache {
+    /// The graph revision the maps were made at; at another revision none is valid.
+    revision: u64,
+    /// Most recently used last.
+    maps: Vec<Submap>,
+    /// Maps kept at most (0: none).
+    capacity: usize,
+}
+
+impl MapCache {
+    fn new(capacity: usize) -> Self {
+        Self { revision: 0, maps: Vec::new(), capacity }
+    }
+
+    /// Forgets every map if the graph has moved since they were made.
+    fn sync(&mut self, revision: u64) {
+        if revision != self.revision {
+            self.maps.clear();
+            self.revision = revision;
+        }
+    }
+
+    /// The map of keyframes `members` (sorted) made at graph revision `revision`, if kept.
+    fn get(&mut self, members: &[usize], revision: u64) -> Option<Submap> {
+        self.sync(revision);
+        let at = self.maps.iter().position(|s| s.holds(members))?;
+        let sub = self.maps.remove(at);
+        self.maps.push(sub.clone());
+        Some(sub)
+    }
+
+    /// Keeps `sub`, made at graph revision `revision`, in place of the least recently used map
+    /// if the cache is full.
+    fn put(&mut self, sub: &Submap, revision: u64) {
+        self.sync(revision);
+        if self.capacity == 0 {
+            return;
+        }
+        if self.maps.len() >= self.capacity {
+            self.maps.remove(0);
+        }
+        self.maps.push(sub.clone());
     }
 }
 
@@ -282,6 +349,7 @@ impl Slam {
             anchor: None,
             reused: 0,
             closed_with: Vec::new(),
+            gathered: MapCache::new(GATHERED_CACHE),
         })
     }
 
@@ -514,8 +582,9 @@ impl Slam {
     /// [`SlamConfig::local_keyframes`] nearest within [`Slam::local_radius`] (found through the
     /// index, not a pass over all keyframes), among `allowed` (sorted) if given: the keyframes
     /// known to be in step with `k` (a pass near `k` that no match has tied to it may lie off
-    /// by its drift, and would blur the map).
-    fn submap_around(&self, k: usize, allowed: Option<&[usize]>) -> Option<Submap> {
+    /// by its drift, and would blur the map). Taken from [`Slam::gathered`] when the same
+    /// keyframes were gathered before at the graph's present revision.
+    fn submap_around(&mut self, k: usize, allowed: Option<&[usize]>) -> Option<Submap> {
         let poses = self.graph.poses();
         let mut near = self.index.within(poses.get(k)?.position(), self.local_radius());
         if let Some(allowed) = allowed {
@@ -528,7 +597,16 @@ impl Slam {
             members.push(k);
         }
         members.sort_unstable();
-        let mut sub = Submap::build(&self.keyframes, poses, &members, &self.config, self.config.search_linear, LOCAL_MARGIN, 0)?;
+        let revision = self.graph.revision();
+        let mut sub = match self.gathered.get(&members, revision) {
+            Some(sub) => sub,
+            None => {
+                let sub = Submap::build(&self.keyframes, poses, &members, &self.config, self.config.search_linear, LOCAL_MARGIN, 0)?;
+                self.gathered.put(&sub, revision);
+                sub
+            }
+        };
+        // The same keyframes may be gathered around another of them.
         sub.centre = Some(k);
         Some(sub)
     }
@@ -827,7 +905,7 @@ impl Slam {
 /// the cache if it is there with the same members and can follow the graph's `poses`, else
 /// built and cached. Returns its index in the cache.
 fn chain_submap(chains: &mut Vec<Submap>, keyframes: &[Keyframe], cfg: &SlamConfig, block: usize, members: &[usize], poses: &[Pose2]) -> Option<usize> {
-    let hit = chains.iter().position(|s| s.block == block && s.members.len() == members.len() && s.members.iter().zip(members).all(|((a, _), b)| a == b));
+    let hit = chains.iter().position(|s| s.block == block && s.holds(members));
     let build = || Submap::build(keyframes, poses, members, cfg, cfg.loop_search_linear, 0.0, block);
     let sub = match hit {
         Some(at) => {
@@ -1123,8 +1201,12 @@ mod tests {
     /// Keyframes, graph edges and loop closures at the end of each lap, and the largest
     /// position error against the truth over each lap (after the final optimisation).
     fn drive_laps(laps: usize, config: SlamConfig) -> (Vec<(usize, usize, usize)>, Vec<f64>, Slam) {
+        drive(laps, Slam::new(config).expect("valid"))
+    }
+
+    /// [`drive_laps`] with a pipeline made by the caller.
+    fn drive(laps: usize, mut slam: Slam) -> (Vec<(usize, usize, usize)>, Vec<f64>, Slam) {
         let (mut sim, per_lap) = loop_world(laps);
-        let mut slam = Slam::new(config).expect("valid");
         let lim = limits(&sim);
         let angles = sim.angles().to_vec();
         let (mut counts, mut truth) = (Vec::new(), Vec::new());
@@ -1156,6 +1238,55 @@ mod tests {
         let (counts, errors, _) = drive_laps(3, SlamConfig { reuse_keyframes: false, ..SlamConfig::default() });
         eprintln!("no reuse: {counts:?}, max error per lap {errors:?} m");
         assert!(counts[2].0 - counts[1].0 > first / 2, "{counts:?}");
+    }
+
+    #[test]
+    fn a_gathered_map_taken_again_is_the_map_built_afresh() {
+        let (_, _, mut slam) = drive_laps(2, SlamConfig::default());
+        let fresh = |slam: &Slam, sub: &Submap| {
+            let members: Vec<usize> = sub.members.iter().map(|(i, _)| *i).collect();
+            Submap::build(&slam.keyframes, slam.graph.poses(), &members, &slam.config, slam.config.search_linear, LOCAL_MARGIN, 0).expect("a map")
+        };
+        let first = slam.submap_around(40, None).expect("a map");
+        eprintln!("a gathered map: {} keyframes, {} x {} cells", first.members.len(), first.map.field().width(), first.map.field().height());
+        let again = slam.submap_around(40, None).expect("a map");
+        assert!(Arc::ptr_eq(&first.map, &again.map), "the second gathering is the cache's");
+        assert_eq!(again.members, first.members);
+        assert_eq!(again.centre, Some(40));
+        let built = fresh(&slam, &again);
+        assert!(*again.map == *built.map && again.members == built.members, "the cached map is the one a build makes");
+        // Bounded, least recently used out first: after a map around every keyframe the one
+        // around 40 is gone, and gathered again it is built anew, the same.
+        for k in 0..slam.keyframes() {
+            slam.submap_around(k, None).expect("a map");
+            assert!(slam.gathered.maps.len() <= GATHERED_CACHE);
+        }
+        let rebuilt = slam.submap_around(40, None).expect("a map");
+        assert!(!Arc::ptr_eq(&first.map, &rebuilt.map) && *rebuilt.map == *first.map);
+        // Once the graph moves a node none of the maps is valid.
+        let (j, _) = first.members[first.members.len() / 2];
+        let p = slam.graph.poses()[j];
+        slam.graph.set_pose(j, Pose2::new(p.x + 0.1, p.y, p.theta)).expect("in range");
+        let moved = slam.submap_around(40, None).expect("a map");
+        assert!(!Arc::ptr_eq(&moved.map, &rebuilt.map) && *moved.map != *first.map);
+        assert!(*moved.map == *fresh(&slam, &moved).map && slam.gathered.maps.len() == 1);
+        // A change copies the map first, leaving the cache's as it was.
+        let mut changed = moved.clone();
+        let other = (0..slam.keyframes()).find(|i| moved.members.iter().all(|(m, _)| m != i)).expect("a keyframe not in the map");
+        assert!(changed.insert(other, &slam.keyframes[other], &slam.graph.poses()[other]));
+        assert!(!Arc::ptr_eq(&changed.map, &moved.map) && Arc::ptr_eq(&slam.gathered.maps[0].map, &moved.map));
+        assert!(*slam.gathered.maps[0].map == *fresh(&slam, &moved).map);
+    }
+
+    #[test]
+    fn the_cache_of_gathered_maps_changes_no_pose() {
+        let (counts, errors, cached) = drive_laps(3, SlamConfig::default());
+        let mut bare = Slam::new(SlamConfig::default()).expect("valid");
+        bare.gathered = MapCache::new(0);
+        let (bare_counts, bare_errors, bare) = drive(3, bare);
+        assert!(!cached.gathered.maps.is_empty() && bare.gathered.maps.is_empty());
+        assert_eq!((counts, errors), (bare_counts, bare_errors));
+        assert_eq!(cached.trajectory(), bare.trajectory(), "the same poses, to the bit");
     }
 
     #[test]

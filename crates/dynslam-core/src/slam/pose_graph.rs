@@ -91,6 +91,8 @@ pub struct OptimizeReport {
 pub struct PoseGraph {
     poses: Vec<Pose2>,
     edges: Vec<Edge>,
+    /// See [`PoseGraph::revision`].
+    revision: u64,
 }
 
 /// The edge error, and its Jacobians with respect to the `from` and `to` poses.
@@ -163,6 +165,14 @@ impl PoseGraph {
         &self.edges
     }
 
+    /// A count that changes whenever a node already in the graph moves ([`PoseGraph::set_pose`]
+    /// to another pose, an optimisation step that changes any pose); adding nodes or edges
+    /// leaves it as it is. What was made from some nodes' poses at one revision (a map of
+    /// keyframes) is still exact at the same revision.
+    pub fn revision(&self) -> u64 {
+        self.revision
+    }
+
     /// Sets the pose of node `index` (for example, to follow a front end between
     /// optimisations). Out-of-range indices and non-finite poses are errors.
     pub fn set_pose(&mut self, index: usize, pose: Pose2) -> Result<()> {
@@ -173,7 +183,10 @@ impl PoseGraph {
             value: index as f64,
             expected: format!("below {n}"),
         })?;
-        *slot = pose;
+        if *slot != pose {
+            *slot = pose;
+            self.revision = self.revision.wrapping_add(1);
+        }
         Ok(())
     }
 
@@ -302,6 +315,9 @@ impl PoseGraph {
                 }
                 let trial_cost = self.cost(&trial, c);
                 if trial_cost.is_finite() && trial_cost <= cost {
+                    if trial != self.poses {
+                        self.revision = self.revision.wrapping_add(1);
+                    }
                     self.poses = trial;
                     cost = trial_cost;
                     lambda = (lambda * 0.1).max(1e-9);
@@ -406,6 +422,33 @@ mod tests {
         // The closures tie the end to the start: the drift there is gone.
         assert!(end_after < 0.05 && end_after < 0.2 * end_before, "end before {end_before}, after {end_after}");
         assert_eq!(g.poses()[0], Pose2::default(), "node 0 is fixed");
+    }
+
+    #[test]
+    fn the_revision_changes_when_and_only_when_nodes_move() {
+        let (_, mut g) = noisy_graph(3);
+        let start = g.revision();
+        g.add_node(Pose2::new(9.0, 9.0, 0.0)).expect("finite");
+        g.add_edge(Edge { from: 39, to: 40, measurement: Pose2::new(1.0, 0.0, 0.0), information: info(0.02, 0.01), robust: false }).expect("valid");
+        assert_eq!(g.revision(), start, "new nodes and edges move none");
+        assert!(g.set_pose(99, Pose2::default()).is_err());
+        assert_eq!(g.revision(), start, "a refused pose moves none");
+        g.set_pose(5, g.poses()[5]).expect("in range");
+        assert_eq!(g.revision(), start, "a node set where it is does not move");
+        g.set_pose(5, Pose2::new(2.0, 0.1, 0.0)).expect("in range");
+        let set = g.revision();
+        assert_ne!(set, start);
+        let before = g.poses().to_vec();
+        g.optimize(&OptimizeParams::default()).expect("solves");
+        assert!(g.revision() != set && g.poses() != before.as_slice());
+        // A graph already at its optimum takes no step, and keeps its revision.
+        let mut lonely = PoseGraph::new();
+        lonely.add_node(Pose2::default()).expect("finite");
+        lonely.add_node(Pose2::new(1.0, 0.0, 0.0)).expect("finite");
+        lonely.add_edge(Edge { from: 0, to: 1, measurement: Pose2::new(1.0, 0.0, 0.0), information: info(0.02, 0.01), robust: false }).expect("valid");
+        let r = lonely.revision();
+        lonely.optimize(&OptimizeParams::default()).expect("solves");
+        assert_eq!(lonely.revision(), r, "{:?}", lonely.poses());
     }
 
     #[test]
