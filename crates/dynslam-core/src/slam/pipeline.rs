@@ -277,7 +277,7 @@ impl Submap {
 /// Submaps as built, found again by their keyframes: a map of the same keyframes at the same
 /// graph revision ([`PoseGraph::revision`]) is the same map, cell for cell. In mapped space the
 /// graph stands still, so a robot going round and round builds each map of its round once, and
-/// the rebuilds (about 40 ms against 3-5 ms for a scan's match) stop setting the tail of the
+/// the rebuilds (over ten times a scan's match, 16-24 ms on two quiet cores) leave the tail of the
 /// time per scan. Bounded: the least recently used map goes first.
 #[derive(Debug, Clone)]
 struct MapCache {
