@@ -3,6 +3,8 @@ smoothing, frontiers), first_conflict and the A* bench helpers."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -19,10 +21,10 @@ def grid(rows: list[str]) -> np.ndarray:
     return np.ascontiguousarray(values[::-1])  # row 0 at the bottom
 
 
-def navmap(rows: list[str], **kw: object) -> _core.NavMap:
+def navmap(rows: list[str], **kw: Any) -> _core.NavMap:
     kw.setdefault("robot_radius", 0.0)
     kw.setdefault("inflation_radius", 0.0)
-    return _core.NavMap.from_classes(grid(rows), RES, (0.0, 0.0), **kw)
+    return _core.NavMap.from_classes(grid(rows), RES, (0.0, 0.0), config=_core.NavConfig(**kw))
 
 
 def centre(ix: int, iy: int) -> list[float]:
@@ -78,7 +80,9 @@ def test_small_obstacles_such_as_a_standing_persons_legs_get_an_extra_berth() ->
     cells[0, :] = 100
     cells[10, 9] = cells[10, 11] = 100
     plain = _core.NavMap.from_classes(cells, 0.1, [0.0, 0.0])
-    roomy = _core.NavMap.from_classes(cells, 0.1, [0.0, 0.0], small_obstacle_size=0.45, small_obstacle_berth=0.2)
+    roomy = _core.NavMap.from_classes(
+        cells, 0.1, [0.0, 0.0], config=_core.NavConfig(small_obstacle_size=0.45, small_obstacle_berth=0.2)
+    )
     # 0.4 m beside a leg: clear of a 0.3 m robot, but not with the berth; beside the wall, the same.
     assert not plain.lethal()[10, 15] and roomy.lethal()[10, 15]
     assert plain.costs()[4, 1] == roomy.costs()[4, 1]
@@ -106,7 +110,7 @@ def test_navmap_from_an_occupancy_grid() -> None:
     ranges = np.full(360, 1.5)
     for _ in range(3):
         g.integrate(ranges, angles, [0.0, 0.0, 0.0], 0.1, 10.0)
-    m = _core.NavMap(g, robot_radius=0.2, inflation_radius=0.4)
+    m = _core.NavMap(g, config=_core.NavConfig(robot_radius=0.2, inflation_radius=0.4))
     assert m.shape == g.shape and m.origin == g.origin and m.resolution == g.resolution
     assert m.is_free(0.0, 0.0) and not m.is_free(1.5, 0.0) and not m.is_free(1.4, 0.0)
     assert m.plan([0.0, 0.0], [0.5, 0.5]) is not None
@@ -325,7 +329,7 @@ def test_the_velocity_check_takes_the_map_and_one_config_with_the_core_defaults(
     # straight at it: it steps aside, down, away from the wall.
     rows = ["#" * 100] + ["." * 100] * 30
     values = grid(rows)
-    m = _core.NavMap.from_classes(values, RES, (-5.0, -2.2), robot_radius=0.3)
+    m = _core.NavMap.from_classes(values, RES, (-5.0, -2.2), config=_core.NavConfig(robot_radius=0.3))
     walker = np.array([[2.5, 0.0, -1.2, 0.0, 0.25, 0.0]])
     choice = _core.choose_velocity(m, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), walker)
     assert choice[3] and choice[1] < 0.0
@@ -370,3 +374,18 @@ def test_the_simulator_tells_its_start_pose_and_movers() -> None:
     assert all(len(m["size"]) == 2 for m in movers)
     x, y, theta = sim.start_pose
     assert all(np.isfinite([x, y, theta]))
+
+
+def test_nav_config_holds_the_core_defaults_once_and_names_a_bad_field() -> None:
+    from dynslam.navigation.config import NavigationConfig
+
+    default = _core.NavConfig()
+    # What a map built without a config gets, and what navigation starts from, are the core's.
+    assert navmap(WALL, robot_radius=default.robot_radius, inflation_radius=default.inflation_radius).config() == (
+        _core.NavMap.from_classes(grid(WALL), RES, (0.0, 0.0)).config()
+    )
+    nav = NavigationConfig()
+    assert (nav.inflation_radius, nav.unknown_cost) == (default.inflation_radius, default.unknown)
+    assert _core.NavConfig(unknown="free").unknown == "free" and _core.NavConfig(unknown=0.25).unknown == 0.25
+    with pytest.raises(dynslam.DynslamError, match="nav.inflation_radius"):
+        _core.NavConfig(robot_radius=0.5, inflation_radius=0.2)

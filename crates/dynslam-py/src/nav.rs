@@ -60,31 +60,103 @@ fn unknown_policy(value: &Bound<'_, PyAny>) -> PyResult<UnknownPolicy> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn nav_config(
-    robot_radius: f64,
-    inflation_radius: f64,
-    cost_decay: f64,
-    cost_scale: f64,
-    unknown: &Bound<'_, PyAny>,
-    occupied_threshold: f64,
-    free_threshold: f64,
-    small_obstacle_size: f64,
-    small_obstacle_berth: f64,
-) -> PyResult<NavConfig> {
-    let c = NavConfig {
-        robot_radius,
-        inflation_radius,
-        cost_decay,
-        cost_scale,
-        unknown: unknown_policy(unknown)?,
-        occupied_threshold,
-        free_threshold,
-        small_obstacle_size,
-        small_obstacle_berth,
-    };
-    c.validate().map_err(to_py_err)?;
-    Ok(c)
+/// The settings of a `NavMap`, validated; an argument left out (None) takes the core's default,
+/// which is where the defaults are written (see dynslam_core::nav::NavConfig).
+#[pyclass(name = "NavConfig", module = "dynslam._core", frozen)]
+#[derive(Clone)]
+pub struct PyNavConfig {
+    inner: NavConfig,
+}
+
+#[pymethods]
+impl PyNavConfig {
+    /// The settings; the error names the first field out of range.
+    #[new]
+    #[pyo3(signature = (*, robot_radius = None, inflation_radius = None, cost_decay = None, cost_scale = None,
+        unknown = None, occupied_threshold = None, free_threshold = None, small_obstacle_size = None,
+        small_obstacle_berth = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        robot_radius: Option<f64>,
+        inflation_radius: Option<f64>,
+        cost_decay: Option<f64>,
+        cost_scale: Option<f64>,
+        unknown: Option<&Bound<'_, PyAny>>,
+        occupied_threshold: Option<f64>,
+        free_threshold: Option<f64>,
+        small_obstacle_size: Option<f64>,
+        small_obstacle_berth: Option<f64>,
+    ) -> PyResult<Self> {
+        let d = NavConfig::default();
+        let inner = NavConfig {
+            robot_radius: robot_radius.unwrap_or(d.robot_radius),
+            inflation_radius: inflation_radius.unwrap_or(d.inflation_radius),
+            cost_decay: cost_decay.unwrap_or(d.cost_decay),
+            cost_scale: cost_scale.unwrap_or(d.cost_scale),
+            unknown: unknown.map(unknown_policy).transpose()?.unwrap_or(d.unknown),
+            occupied_threshold: occupied_threshold.unwrap_or(d.occupied_threshold),
+            free_threshold: free_threshold.unwrap_or(d.free_threshold),
+            small_obstacle_size: small_obstacle_size.unwrap_or(d.small_obstacle_size),
+            small_obstacle_berth: small_obstacle_berth.unwrap_or(d.small_obstacle_berth),
+        };
+        inner.validate().map_err(to_py_err)?;
+        Ok(Self { inner })
+    }
+
+    /// Radius of the robot (m); obstacles are grown by it into lethal space.
+    #[getter]
+    fn robot_radius(&self) -> f64 {
+        self.inner.robot_radius
+    }
+    /// Distance (m) from an obstacle out to which the inflation cost is non-zero.
+    #[getter]
+    fn inflation_radius(&self) -> f64 {
+        self.inner.inflation_radius
+    }
+    /// Decay rate (1/m) of the inflation cost beyond the robot radius.
+    #[getter]
+    fn cost_decay(&self) -> f64 {
+        self.inner.cost_decay
+    }
+    /// Weight of a cell's cost against its length.
+    #[getter]
+    fn cost_scale(&self) -> f64 {
+        self.inner.cost_scale
+    }
+    /// What unknown cells become: "free", "lethal", or their cost in [0, 1].
+    #[getter]
+    fn unknown<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(match self.inner.unknown {
+            UnknownPolicy::Free => "free".into_pyobject(py)?.into_any(),
+            UnknownPolicy::Lethal => "lethal".into_pyobject(py)?.into_any(),
+            UnknownPolicy::Cost(c) => c.into_pyobject(py)?.into_any(),
+        })
+    }
+    /// A ROS occupancy value v is occupied when v / 100 exceeds this.
+    #[getter]
+    fn occupied_threshold(&self) -> f64 {
+        self.inner.occupied_threshold
+    }
+    /// A ROS occupancy value v is free when v / 100 is below this.
+    #[getter]
+    fn free_threshold(&self) -> f64 {
+        self.inner.free_threshold
+    }
+    /// Largest extent (m) of a blob of occupied cells given the extra berth; 0: none.
+    #[getter]
+    fn small_obstacle_size(&self) -> f64 {
+        self.inner.small_obstacle_size
+    }
+    /// Extra distance (m) kept from small obstacles.
+    #[getter]
+    fn small_obstacle_berth(&self) -> f64 {
+        self.inner.small_obstacle_berth
+    }
+}
+
+/// The settings given, or the core's defaults.
+fn config_or_default(config: Option<&PyNavConfig>) -> NavConfig {
+    config.map_or_else(NavConfig::default, |c| c.inner.clone())
 }
 
 /// The navigation cost map: inflated obstacles, unknown space per policy, dynamic objects;
@@ -145,34 +217,14 @@ impl PyNavMap {
     #[pyo3(signature = (
         grid,
         *,
-        robot_radius = 0.3,
-        inflation_radius = 0.8,
-        cost_decay = 5.0,
-        cost_scale = 5.0,
-        unknown = None,
-        occupied_threshold = 0.65,
-        free_threshold = 0.35,
-        small_obstacle_size = 0.0,
-        small_obstacle_berth = 0.0,
+        config = None,
     ))]
-    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         grid: &Bound<'_, PyAny>,
-        robot_radius: f64,
-        inflation_radius: f64,
-        cost_decay: f64,
-        cost_scale: f64,
-        unknown: Option<&Bound<'_, PyAny>>,
-        occupied_threshold: f64,
-        free_threshold: f64,
-        small_obstacle_size: f64,
-        small_obstacle_berth: f64,
+        config: Option<PyRef<'_, PyNavConfig>>,
     ) -> PyResult<Self> {
-        let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
-        let unknown = unknown.unwrap_or(&default_unknown);
-        let config =
-            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
+        let config = config_or_default(config.as_deref());
         build(py, &classes_of_grid(grid)?, config)
     }
 
@@ -186,36 +238,16 @@ impl PyNavMap {
         padding = 0.0,
         include = Vec::new(),
         *,
-        robot_radius = 0.3,
-        inflation_radius = 0.8,
-        cost_decay = 5.0,
-        cost_scale = 5.0,
-        unknown = None,
-        occupied_threshold = 0.65,
-        free_threshold = 0.35,
-        small_obstacle_size = 0.0,
-        small_obstacle_berth = 0.0,
+        config = None,
     ))]
-    #[allow(clippy::too_many_arguments)]
     fn from_grid(
         py: Python<'_>,
         grid: &Bound<'_, PyAny>,
         padding: f64,
         include: Vec<(f64, f64)>,
-        robot_radius: f64,
-        inflation_radius: f64,
-        cost_decay: f64,
-        cost_scale: f64,
-        unknown: Option<&Bound<'_, PyAny>>,
-        occupied_threshold: f64,
-        free_threshold: f64,
-        small_obstacle_size: f64,
-        small_obstacle_berth: f64,
+        config: Option<PyRef<'_, PyNavConfig>>,
     ) -> PyResult<Self> {
-        let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
-        let unknown = unknown.unwrap_or(&default_unknown);
-        let config =
-            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
+        let config = config_or_default(config.as_deref());
         let c = classes_of_grid(grid)?;
         let include: Vec<Point2<f64>> = include.iter().map(|&(x, y)| Point2::new(x, y)).collect();
         let map = py
@@ -232,36 +264,16 @@ impl PyNavMap {
         resolution,
         origin,
         *,
-        robot_radius = 0.3,
-        inflation_radius = 0.8,
-        cost_decay = 5.0,
-        cost_scale = 5.0,
-        unknown = None,
-        occupied_threshold = 0.65,
-        free_threshold = 0.35,
-        small_obstacle_size = 0.0,
-        small_obstacle_berth = 0.0,
+        config = None,
     ))]
-    #[allow(clippy::too_many_arguments)]
     fn from_classes(
         py: Python<'_>,
         values: PyReadonlyArray2<'_, i8>,
         resolution: f64,
         origin: Vec<f64>,
-        robot_radius: f64,
-        inflation_radius: f64,
-        cost_decay: f64,
-        cost_scale: f64,
-        unknown: Option<&Bound<'_, PyAny>>,
-        occupied_threshold: f64,
-        free_threshold: f64,
-        small_obstacle_size: f64,
-        small_obstacle_berth: f64,
+        config: Option<PyRef<'_, PyNavConfig>>,
     ) -> PyResult<Self> {
-        let default_unknown = 0.5f64.into_pyobject(py)?.into_any();
-        let unknown = unknown.unwrap_or(&default_unknown);
-        let config =
-            nav_config(robot_radius, inflation_radius, cost_decay, cost_scale, unknown, occupied_threshold, free_threshold, small_obstacle_size, small_obstacle_berth)?;
+        let config = config_or_default(config.as_deref());
         build(py, &classes_of_array(&values, resolution, xy("origin", &origin)?), config)
     }
 
@@ -695,6 +707,7 @@ impl PyFlowMap {
 }
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyNavConfig>()?;
     m.add_class::<PyNavMap>()?;
     m.add_class::<PyFlowMap>()?;
     m.add_function(wrap_pyfunction!(first_conflict, m)?)?;

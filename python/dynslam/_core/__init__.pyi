@@ -16,6 +16,7 @@ __all__ = [
     "Detector",
     "DynslamError",
     "FlowMap",
+    "NavConfig",
     "NavMap",
     "OccupancyGrid",
     "SimScan",
@@ -265,25 +266,55 @@ def default_slam_config() -> str:
 # Navigation (crates/dynslam-py/src/nav.rs)
 
 @final
+class NavConfig:
+    """The settings of a :class:`NavMap`; an argument left out takes the core's default (the one
+    place the defaults are written). ``unknown`` is "free", "lethal" or a cost in [0, 1]. Blobs
+    of occupied cells at most ``small_obstacle_size`` m across (a person standing) are kept
+    ``small_obstacle_berth`` m further off (default: none)."""
+
+    def __new__(
+        cls,
+        *,
+        robot_radius: float | None = None,
+        inflation_radius: float | None = None,
+        cost_decay: float | None = None,
+        cost_scale: float | None = None,
+        unknown: str | float | None = None,
+        occupied_threshold: float | None = None,
+        free_threshold: float | None = None,
+        small_obstacle_size: float | None = None,
+        small_obstacle_berth: float | None = None,
+    ) -> Self: ...
+    @property
+    def robot_radius(self) -> float: ...
+    @property
+    def inflation_radius(self) -> float: ...
+    @property
+    def cost_decay(self) -> float: ...
+    @property
+    def cost_scale(self) -> float: ...
+    @property
+    def unknown(self) -> str | float: ...
+    @property
+    def occupied_threshold(self) -> float: ...
+    @property
+    def free_threshold(self) -> float: ...
+    @property
+    def small_obstacle_size(self) -> float: ...
+    @property
+    def small_obstacle_berth(self) -> float: ...
+
+@final
 class NavMap:
     """The navigation cost map: inflated obstacles, unknown space per policy, dynamic objects;
-    plans with A* (8-connected, octile, no corner cutting). ``unknown`` is "free", "lethal" or
-    a cost in [0, 1] (default 0.5). Blobs of occupied cells at most ``small_obstacle_size`` m
-    across (a person standing) are kept ``small_obstacle_berth`` m further off (default: none)."""
+    plans with A* (8-connected, octile, no corner cutting), built with a :class:`NavConfig`
+    (default: the core's)."""
 
     def __new__(
         cls,
         grid: OccupancyGrid,
         *,
-        robot_radius: float = 0.3,
-        inflation_radius: float = 0.8,
-        cost_decay: float = 5.0,
-        cost_scale: float = 5.0,
-        unknown: str | float | None = None,
-        occupied_threshold: float = 0.65,
-        free_threshold: float = 0.35,
-        small_obstacle_size: float = 0.0,
-        small_obstacle_berth: float = 0.0,
+        config: NavConfig | None = None,
     ) -> Self: ...
     @staticmethod
     def from_classes(
@@ -291,15 +322,7 @@ class NavMap:
         resolution: float,
         origin: tuple[float, float] | list[float],
         *,
-        robot_radius: float = 0.3,
-        inflation_radius: float = 0.8,
-        cost_decay: float = 5.0,
-        cost_scale: float = 5.0,
-        unknown: str | float | None = None,
-        occupied_threshold: float = 0.65,
-        free_threshold: float = 0.35,
-        small_obstacle_size: float = 0.0,
-        small_obstacle_berth: float = 0.0,
+        config: NavConfig | None = None,
     ) -> NavMap:
         """From ROS values (int8 (height, width), row 0 at the bottom): -1 unknown, 0..100 %."""
     @staticmethod
@@ -308,15 +331,7 @@ class NavMap:
         padding: float = 0.0,
         include: list[tuple[float, float]] | tuple[tuple[float, float], ...] = ...,
         *,
-        robot_radius: float = 0.3,
-        inflation_radius: float = 0.8,
-        cost_decay: float = 5.0,
-        cost_scale: float = 5.0,
-        unknown: str | float | None = None,
-        occupied_threshold: float = 0.65,
-        free_threshold: float = 0.35,
-        small_obstacle_size: float = 0.0,
-        small_obstacle_berth: float = 0.0,
+        config: NavConfig | None = None,
     ) -> NavMap:
         """The grid (an OccupancyGrid, or anything with classify(), resolution, origin) grown
         with unknown cells to hold the points of ``include`` with ``padding`` m around them and

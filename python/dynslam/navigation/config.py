@@ -15,6 +15,7 @@ from dynslam.io.config import check_config
 __all__ = ["NavigationConfig"]
 
 _AVOID = _core.AvoidConfig()
+_MAP = _core.NavConfig()
 
 
 @dataclass
@@ -24,7 +25,7 @@ class NavigationConfig:
     #: Radius of the robot's footprint (m).
     robot_radius: float = _AVOID.robot_radius
     #: Distance from obstacles out to which cells cost more (m).
-    inflation_radius: float = 0.8
+    inflation_radius: float = _MAP.inflation_radius
     #: Blobs in the map at most this big across (m) are kept ``small_obstacle_berth`` (m)
     #: further off: a person standing still is mapped as two legs 0.33 m across, while their
     #: body reaches 0.25 m from their centre; a pillar of 0.6 m is not small.
@@ -55,7 +56,7 @@ class NavigationConfig:
     blocked_goal_radius: float = 1.5
     #: Cost of unknown cells in [0, 1] ("free" and "lethal" also allowed): paths may cross
     #: unknown space, which is where an exploring robot must go.
-    unknown_cost: float | str = 0.5
+    unknown_cost: float | str = _MAP.unknown
     #: Frontier groups smaller than this many cells are ignored.
     frontier_min_size: int = 8
     #: Weight of travel cost (m) against expected new area (m²) when choosing a frontier.

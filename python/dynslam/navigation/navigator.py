@@ -128,16 +128,14 @@ class Navigator:
         points = [*extra_points, *([self.target_goal] if self.target_goal else [])]
         include = [(float(p[0]), float(p[1])) for p in points]
         try:
-            self._map = _core.NavMap.from_grid(
-                grid,
-                cfg.map_padding,
-                include,
+            config = _core.NavConfig(
                 robot_radius=cfg.robot_radius,
                 inflation_radius=cfg.inflation_radius,
                 unknown=cfg.unknown_cost,
                 small_obstacle_size=cfg.small_obstacle_size,
                 small_obstacle_berth=cfg.small_obstacle_berth,
             )
+            self._map = _core.NavMap.from_grid(grid, cfg.map_padding, include, config=config)
         except DynslamError as e:
             # The core names the field; the points (the goal among them) say which request.
             raise DynslamError(f"navigation map holding {include}: {e}") from None

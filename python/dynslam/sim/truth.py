@@ -117,10 +117,10 @@ class StaticTruth:
         """Length (m) of the shortest path for the robot from ``start`` to ``goal`` in the static
         map (A* on this grid, then line-of-sight shortcuts), or None when there is none."""
         classes = np.where(self.clearance <= self.RESOLUTION * 0.71, 100, 0).astype(np.int8)
-        nav = _core.NavMap.from_classes(
-            classes, self.RESOLUTION, list(self.origin), robot_radius=self.robot_radius,
-            inflation_radius=self.robot_radius, cost_scale=0.0, unknown="lethal",
+        config = _core.NavConfig(
+            robot_radius=self.robot_radius, inflation_radius=self.robot_radius, cost_scale=0.0, unknown="lethal"
         )
+        nav = _core.NavMap.from_classes(classes, self.RESOLUTION, list(self.origin), config=config)
         plan = nav.plan([float(start[0]), float(start[1])], [float(goal[0]), float(goal[1])])
         if plan is None:
             return None
