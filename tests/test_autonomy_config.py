@@ -44,7 +44,7 @@ TIMING = ("ms_per_cycle", "ms_per_cycle_p95", "wall_s")
         (AutonomyConfig(detector=DetectorConfig(tracking=TrackerConfig(gate=math.nan))),
          "autonomy config: detector.tracking.gate = nan: expected a finite number"),
         (AutonomyConfig(detector=DetectorConfig(min_fill=2.0)),
-         "config autonomy config: detector: min_fill = 2 is out of range: in [0, 1]"),
+         "autonomy config: detector: min_fill = 2 is out of range: in [0, 1]"),
         (AutonomyConfig(slam={"max_speed": -1.0}), "autonomy config: slam: max_speed = -1 is out of range: in (0, 10000]"),
     ],
 )

@@ -46,7 +46,7 @@ pub enum CoreError {
         message: String,
     },
     /// A configuration that cannot be read.
-    #[error("config {source_name}: {message}")]
+    #[error("{source_name}: {message}")]
     Config {
         /// Where the configuration came from.
         source_name: String,

@@ -18,7 +18,7 @@ pub struct PyDetector {
 impl PyDetector {
     /// A detector from a JSON object of parameters; `source` names it in errors.
     #[new]
-    #[pyo3(signature = (config_json = "{}", source = "config"))]
+    #[pyo3(signature = (config_json = "{}", source = "detector config"))]
     fn new(config_json: &str, source: &str) -> PyResult<Self> {
         let config = DetectorConfig::from_json(config_json, source).map_err(to_py_err)?;
         Ok(Self { inner: Detector::new(config).map_err(to_py_err)? })

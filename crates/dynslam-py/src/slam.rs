@@ -26,7 +26,7 @@ pub struct PySlam {
 impl PySlam {
     /// A pipeline from a JSON object of parameters; `source` names it in errors.
     #[new]
-    #[pyo3(signature = (config_json = "{}", source = "config"))]
+    #[pyo3(signature = (config_json = "{}", source = "SLAM config"))]
     fn new(config_json: &str, source: &str) -> PyResult<Self> {
         let config = SlamConfig::from_json(config_json, source).map_err(to_py_err)?;
         Ok(Self { inner: Slam::new(config).map_err(to_py_err)? })

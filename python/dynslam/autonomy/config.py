@@ -68,7 +68,4 @@ class AutonomyConfig(Config):
         self.navigation.validate(where, f"{prefix}navigation.")
         # The core checks the detector's ranges; its errors name the parameter.
         self.detector.validate(f"{where}: {prefix}detector")
-        try:
-            Slam(self.slam)
-        except DynslamError as error:
-            raise DynslamError(f"{where}: {prefix}slam: {error}") from None
+        Slam(self.slam, source=f"{where}: {prefix}slam")

@@ -170,7 +170,7 @@ class DetectorConfig:
         return json.dumps(data)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "config") -> DetectorConfig:
+    def from_dict(cls, data: dict[str, Any], source: str = "detector config") -> DetectorConfig:
         """A configuration from a dict; unknown keys raise an error naming them and ``source``."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
@@ -195,7 +195,7 @@ class DetectorConfig:
         file and the key."""
         return cls.from_dict(read_config(path, cls, "detector config"), str(path))
 
-    def validate(self, source: str = "config") -> None:
+    def validate(self, source: str = "detector config") -> None:
         """Raises :class:`DynslamError` naming the first bad field (checked by the core)."""
         _core.Detector(self.to_json(), source)
 
@@ -265,7 +265,7 @@ class Detector:
 
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = config or DetectorConfig()
-        self._core = _core.Detector(self.config.to_json(), "config")
+        self._core = _core.Detector(self.config.to_json(), "detector config")
         #: Seconds spent in detection and tracking (not in reading scans).
         self.busy_seconds = 0.0
         self.cycles = 0

@@ -48,16 +48,24 @@ class Slam:
 
     ``keep_scans=False`` does not keep the scans taken (a robot running for hours): then
     :attr:`taken` is empty and :meth:`occupancy_map` raises; build the map incrementally instead.
+    ``source`` names the configuration in those errors.
     """
 
-    def __init__(self, config: Mapping[str, Any] | None = None, *, keep_scans: bool = True, **options: Any) -> None:
+    def __init__(
+        self,
+        config: Mapping[str, Any] | None = None,
+        *,
+        keep_scans: bool = True,
+        source: str = "SLAM config",
+        **options: Any,
+    ) -> None:
         merged = dict(config or {})
         merged.update(options)
         try:
             text = json.dumps(merged, allow_nan=False)
         except (TypeError, ValueError) as e:
-            raise DynslamError(f"SLAM config: {e}") from e
-        self._core = _core.Slam(text, "SLAM config")
+            raise DynslamError(f"{source}: {e}") from e
+        self._core = _core.Slam(text, source)
         #: What the last :meth:`update` made of its scan: keyframe (index or None), matched,
         #: score (mean likelihood of the matched points), loop_closures, and the match's quality:
         #: points and inliers, constraint (information along laser x, y and rotation, each in

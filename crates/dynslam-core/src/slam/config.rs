@@ -163,7 +163,7 @@ impl SlamConfig {
     /// it in errors.
     pub fn from_json(text: &str, source: &str) -> Result<Self> {
         let cfg: Self = serde_json::from_str(text).map_err(|e| CoreError::Config { source_name: source.to_string(), message: e.to_string() })?;
-        cfg.validate()?;
+        cfg.validate().map_err(|e| CoreError::Config { source_name: source.to_string(), message: e.to_string() })?;
         Ok(cfg)
     }
 
