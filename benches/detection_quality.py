@@ -1,11 +1,12 @@
 """Detection quality over the simulator's scenarios: literal against default mode.
 
     python benches/detection_quality.py [--seeds 5] [--scenarios a,b] [--noise realistic]
-        [--poses slam] [--json out.json]
+        [--poses slam [--no-log-poses]] [--json out.json]
 
 For each scenario and seed it simulates the scenario (``--noise realistic`` for the realistic lidar
 model, whose logs carry drifting odometry), runs the detector in both modes on the log's poses or
-SLAM's (``--poses slam``), and scores the detections with ``dynslam eval``'s rule, the movers
+SLAM's (``--poses slam``: as ``dynslam detect --poses slam``, SLAM takes the log's drifting
+odometry as its motion prior; ``--no-log-poses`` runs it on the scans alone), and scores the detections with ``dynslam eval``'s rule, the movers
 carried into the frame of the poses used (detection is scored, not localisation). It
 prints a Markdown table of the pooled counts per scenario and mode, and the tracking figures of
 the default mode (id switches, speed error of confirmed tracks).
@@ -27,13 +28,14 @@ import numpy as np
 from dynslam.eval.detections import Detection, in_frame_of, in_sensor_frame, load_truth, score, tracking_score
 
 
-def _slam_poses(log: Path) -> list:
-    """SLAM's laser poses over the log, anchored at the log's first pose (as ``--poses slam``)."""
+def _slam_poses(log: Path, use_log_poses: bool = True) -> list:
+    """SLAM's laser poses over the log, anchored at the log's first pose (as ``--poses slam``);
+    ``use_log_poses`` gives SLAM the log's odometry as its motion prior, as ``dynslam detect``."""
     from dynslam.geometry import compose
     from dynslam.perception.slam import Slam
 
     slam = Slam()
-    scans = list(open_dataset(log, use_poses=False))
+    scans = list(open_dataset(log, use_poses=use_log_poses))
     for scan in scans:
         slam.update(scan)
     slam.finish()
@@ -42,7 +44,9 @@ def _slam_poses(log: Path) -> list:
     return [compose(first, p) for p in poses]
 
 
-def run_one(name: str, seed: int, mode: str, work: Path, noise: str | None = None, poses: str = "log") -> dict:
+def run_one(
+    name: str, seed: int, mode: str, work: Path, noise: str | None = None, poses: str = "log", use_log_poses: bool = True
+) -> dict:
     run = sim.simulate(name, work / f"{name}-{seed}", seed=seed, noise=noise)
     truth = load_truth(run.truth_path)
     detections: list[Detection] = []
@@ -58,7 +62,7 @@ def run_one(name: str, seed: int, mode: str, work: Path, noise: str | None = Non
 
     scans = list(open_dataset(run.log_path))
     if poses == "slam":
-        for scan, pose in zip(scans, _slam_poses(run.log_path)):
+        for scan, pose in zip(scans, _slam_poses(run.log_path, use_log_poses)):
             scan.pose = np.asarray(pose)
     used = [s.pose for s in scans]
     totals = detect_log(scans, DetectorConfig(mode=mode), on_objects=keep)
@@ -81,13 +85,15 @@ def main() -> int:
     parser.add_argument("--noise", choices=sim.NOISE_MODELS, help="override the scenarios' lidar model")
     parser.add_argument("--poses", choices=["log", "slam"], default="log",
                         help="the log's poses (drifting odometry with --noise realistic) or SLAM's")
+    parser.add_argument("--no-log-poses", action="store_true",
+                        help="with --poses slam: SLAM without the log's odometry (dynslam detect --no-log-poses)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenarios.split(","):
             for mode in args.modes.split(","):
-                runs = [run_one(name, seed, mode, Path(tmp), args.noise, args.poses) for seed in range(args.seeds)]
+                runs = [run_one(name, seed, mode, Path(tmp), args.noise, args.poses, not args.no_log_poses) for seed in range(args.seeds)]
                 tp, fp, fn = (sum(r[k] for r in runs) for k in ("tp", "fp", "fn"))
                 scans = sum(r["scans"] for r in runs)
                 precision = tp / (tp + fp) if tp + fp else 1.0
@@ -112,7 +118,8 @@ def main() -> int:
                 row["f1"] = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
                 print(f"{name} {mode}: P {precision:.3f} R {recall:.3f} F1 {row['f1']:.3f} FP/100 {row['fp_per_100_scans']:.2f}",
                       file=sys.stderr)
-    print(f"noise: {args.noise or 'as the scenario says'}, poses: {args.poses}")
+    odometry = ", without the log's odometry" if args.poses == "slam" and args.no_log_poses else ""
+    print(f"noise: {args.noise or 'as the scenario says'}, poses: {args.poses}{odometry}")
     print("| scenario | mode | P | R | worst-seed P | worst-seed R | FP/100 scans | id switches | median speed err | worst track mean-speed err | tracks within 10 % | ms/cycle |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
