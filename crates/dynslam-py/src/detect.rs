@@ -71,6 +71,13 @@ impl PyDetector {
         self.inner.pose_breaks()
     }
 
+    /// Beams of the scans so far that have never returned; the free-space test does not ask
+    /// them (a sector the robot's own body blocks reads "no return" in every scan).
+    #[getter]
+    fn blind_beams(&self) -> usize {
+        self.inner.blind_beams()
+    }
+
     /// The live tracks as dicts: id, confirmed, velocity_known, position, velocity, speed,
     /// speed_kmh, hits.
     fn tracks<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {

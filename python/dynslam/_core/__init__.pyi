@@ -162,6 +162,9 @@ class Detector:
     @property
     def pose_breaks(self) -> int:
         """Scans so far that disagreed with the scan before them on the pose (no objects)."""
+    @property
+    def blind_beams(self) -> int:
+        """Beams of the scans so far that have never returned (the free-space test does not ask them)."""
     def tracks(self) -> list[dict[str, Any]]:
         """Live tracks: id, confirmed, velocity_known, position, velocity, speed, speed_kmh, hits."""
     def predictions(self, horizon: float, step: float) -> list[tuple[int, npt.NDArray[np.float64]]]:

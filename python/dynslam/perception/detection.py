@@ -304,6 +304,13 @@ class Detector:
         (``DetectorConfig.max_see_through``)."""
         return int(self._core.pose_breaks)
 
+    @property
+    def blind_beams(self) -> int:
+        """Beams of the scans so far that have never returned: a sector the robot's own body
+        blocks reads "no return" in every scan, which is no evidence of open space, so the
+        free-space test does not ask them (until they return)."""
+        return int(self._core.blind_beams)
+
     def tracks(self) -> list[dict[str, Any]]:
         """The live tracks: id, confirmed, position, velocity, speed, speed_kmh, hits."""
         return self._core.tracks()

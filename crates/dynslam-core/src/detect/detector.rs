@@ -23,6 +23,7 @@ use std::collections::VecDeque;
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
+use crate::detect::blind::BlindBeams;
 use crate::detect::cluster::{self, ClusterParams};
 use crate::error::{finite, CoreError, Result};
 use crate::detect::features::{Aabb, Descriptor};
@@ -402,6 +403,8 @@ pub struct Detector {
     moving_beams: Vec<usize>,
     pending: VecDeque<Pending>,
     pose_breaks: usize,
+    /// The beams that have never returned: the free-space test does not ask them.
+    blind: BlindBeams,
 }
 
 impl Detector {
@@ -409,7 +412,7 @@ impl Detector {
     pub fn new(config: DetectorConfig) -> Result<Self> {
         config.validate()?;
         let tracker = Tracker::new(config.tracking.clone())?;
-        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new(), pending: VecDeque::new(), pose_breaks: 0 })
+        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new(), pending: VecDeque::new(), pose_breaks: 0, blind: BlindBeams::new() })
     }
 
     /// The configuration.
@@ -437,6 +440,13 @@ impl Detector {
         self.pose_breaks
     }
 
+    /// How many beams of the scans so far have never returned (default mode: the free-space
+    /// test does not ask them; see [`crate::detect::blind`]). On the moving-robot bag 135 of
+    /// 768: two sectors the wheelchair's body blocks, read as "no return" in every scan.
+    pub fn blind_beams(&self) -> usize {
+        self.blind.count()
+    }
+
     /// Detects the dynamic objects of `scan` taken from laser `pose`. Scans must come in time
     /// order. A scan without a valid return yields no object and is not kept for comparison.
     /// With [`DetectorConfig::lag`] the objects returned are those of the scans `lag` seconds
@@ -453,6 +463,8 @@ impl Detector {
         let (start, step) = uniform_angles(scan.angles)?;
         self.directions.update(scan.angles);
         let sp = self.directions.to_global(scan.ranges, pose, scan.limits)?;
+        // Before any query: a beam's first return makes its earlier "no return" open space.
+        self.blind.observe(scan.ranges, scan.limits);
         if sp.points.is_empty() {
             // Still advance the tracker so that tracks age.
             self.last_stamp = Some(stamp);
@@ -545,7 +557,7 @@ impl Detector {
         let (mut seen, mut occupied) = (0usize, 0usize);
         for p in points {
             let margins = self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
-            match f.image.evidence_around(p, margins) {
+            match f.image.evidence_seen(p, margins, &self.blind) {
                 Evidence::Occupied => {
                     seen += 1;
                     occupied += 1;
@@ -681,7 +693,7 @@ impl Detector {
         // it to a few per cent, at a fraction of the cost of asking every return.
         let stride = b.points.len().div_ceil(SEE_THROUGH_SAMPLES).max(1);
         for p in b.points.iter().step_by(stride) {
-            match a.image.evidence_around(p, self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin)) {
+            match a.image.evidence_seen(p, self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin), &self.blind) {
                 Evidence::Free => {
                     seen += 1;
                     through += 1;
@@ -742,7 +754,7 @@ impl Detector {
         let mut blocks = 0;
         for f in self.history.iter().rev() {
             let older = now - f.stamp >= recent;
-            match f.image.evidence_around(p, margins) {
+            match f.image.evidence_seen(p, margins, &self.blind) {
                 Evidence::Free => {
                     free += 1;
                     in_block = false;
@@ -844,7 +856,7 @@ impl Detector {
                 // Oldest first: motion is free space that became occupied, never the reverse.
                 let (mut seen_free, mut seen_passed) = (false, false);
                 for c in &comparisons {
-                    match c.image.evidence_around(p, margins) {
+                    match c.image.evidence_seen(p, margins, &self.blind) {
                         Evidence::Free => (seen_free, seen_passed) = (true, true),
                         Evidence::Open => seen_free = true,
                         Evidence::Occupied if !seen_free => return None,
@@ -1087,6 +1099,41 @@ mod tests {
         let (objects, breaks) = with_pose_jump("busy-hall", Pose2::new(0.0, 0.0, 0.0), DetectorConfig::default().max_see_through);
         assert_eq!(breaks, 0);
         assert_eq!(objects, with_pose_jump("busy-hall", Pose2::new(0.0, 0.0, 0.0), 1.0).0);
+    }
+
+    /// Objects, blind beams and blocked beams of `static-scene` (seed 2, no lag, as the closed
+    /// loop runs) when the beams at bearings 30-150° read "no return" in every scan (a sector
+    /// the robot's own body blocks), except in the first scan when `returned_once`. The shelves
+    /// beside the path stay hidden behind it for longer than the history kept.
+    fn with_blocked_sector(returned_once: bool) -> (usize, usize, usize) {
+        let mut sim = Simulator::new(scenarios::get("static-scene").expect("built-in"), 2).expect("sim");
+        let angles = sim.angles().to_vec();
+        let limits = RangeLimits { min: sim.lidar().range_min, max: sim.lidar().range_max };
+        let blocked: Vec<usize> = (0..angles.len()).filter(|&k| (30f64.to_radians()..150f64.to_radians()).contains(&angles[k])).collect();
+        let mut detector = Detector::new(DetectorConfig { lag: 0.0, ..DetectorConfig::default() }).expect("config");
+        let mut objects = 0;
+        while let Some(mut scan) = sim.next_scan() {
+            for &k in &blocked {
+                scan.ranges[k] = if returned_once && scan.index == 0 { 2.0 } else { limits.max };
+            }
+            let input = ScanInput { index: scan.index, stamp: scan.stamp, ranges: &scan.ranges, angles: &angles, limits };
+            objects += detector.update(&input, scan.pose).expect("valid scan").len();
+        }
+        objects += detector.finish().expect("finish").len();
+        (objects, detector.blind_beams(), blocked.len())
+    }
+
+    #[test]
+    fn a_sector_that_never_returns_is_not_open_space() {
+        let (objects, blind, blocked) = with_blocked_sector(false);
+        assert!((239..=241).contains(&blocked), "the 120° sector at 0.5°: {blocked}");
+        assert_eq!(blind, blocked);
+        assert_eq!(objects, 0, "what passes behind the blocked sector did not walk into free space");
+        // The same sector after one return is a view of open space: the static things that come
+        // out from behind it are taken for movers (what the blind-beam test prevents).
+        let (objects, blind, _) = with_blocked_sector(true);
+        assert_eq!(blind, 0);
+        assert!(objects > 0, "{objects} objects");
     }
 
     #[test]

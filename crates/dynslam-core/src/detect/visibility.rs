@@ -5,6 +5,7 @@
 
 use nalgebra::Point2;
 
+use crate::detect::blind::BlindBeams;
 use crate::geometry::{wrap_angle, Pose2, RangeLimits};
 
 /// What a scan saw at a point.
@@ -87,6 +88,13 @@ impl RangeImage {
     /// nothing counted). Beams that ended between the two margins, and beams outside the field of
     /// view, are undecided.
     pub fn evidence_around(&self, p: &Point2<f64>, margins: Margins) -> Evidence {
+        self.evidence_seen(p, margins, &BlindBeams::new())
+    }
+
+    /// As [`RangeImage::evidence_around`], but the beams that `blind` says have never returned
+    /// are not asked: their "no return" says nothing (a sector the robot's own body blocks).
+    /// Where they are the bracketing pair, the point is not seen.
+    pub fn evidence_seen(&self, p: &Point2<f64>, margins: Margins, blind: &BlindBeams) -> Evidence {
         let (dx, dy) = (p.x - self.pose.x, p.y - self.pose.y);
         let rho = dx.hypot(dy);
         let n = self.ranges.len();
@@ -123,8 +131,12 @@ impl RangeImage {
             } else {
                 None
             };
-            let evidence = beam.map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
             let bracket = k == nominal || k == nominal + 1;
+            if beam.is_some_and(|k| blind.is_blind(k, n)) {
+                bracket_free &= !bracket;
+                continue;
+            }
+            let evidence = beam.map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
             asked += 1;
             match evidence {
                 Evidence::Occupied => return Evidence::Occupied,
@@ -260,5 +272,31 @@ mod tests {
         assert_eq!(scan_with(&[(90, 3.12), (91, 3.12)]).evidence_around(&p, m), Evidence::Unknown);
         // No return on the bearing: open, weaker than free.
         assert_eq!(scan_with(&[(90, 10.0)]).evidence_around(&p, m), Evidence::Open);
+    }
+
+    #[test]
+    fn beams_that_never_returned_are_not_asked() {
+        let p = Point2::new(3.0 * (0.25f64).to_radians().cos(), 3.0 * (0.25f64).to_radians().sin());
+        let m = Margins { free: 0.15, occupied: 0.1, angle: 2.0f64.to_radians() };
+        // Beams 84-89 and 92-97 read no return, the bracketing pair 90-91 passed the point.
+        let no_return: Vec<(usize, f64)> = (84..90).chain(92..98).map(|k| (k, 10.0)).collect();
+        let img = scan_with(&no_return);
+        let mut blind = BlindBeams::new();
+        assert_eq!(img.evidence_seen(&p, m, &blind), Evidence::Open, "nothing known: no return is open space");
+        // Those beams have never returned: not asked, the pair alone says the place was free.
+        let mut ranges = vec![6.0; 181];
+        for &(k, r) in &no_return {
+            ranges[k] = r;
+        }
+        blind.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 });
+        assert_eq!(blind.count(), 12);
+        assert_eq!(img.evidence_seen(&p, m, &blind), Evidence::Free);
+        // A bracketing beam that never returned leaves the place unseen.
+        ranges[90] = 10.0;
+        let mut pair = BlindBeams::new();
+        pair.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 });
+        let img = scan_with(&[(90, 10.0)]);
+        assert_eq!(img.evidence_around(&p, m), Evidence::Open);
+        assert_eq!(img.evidence_seen(&p, m, &pair), Evidence::Unknown);
     }
 }
