@@ -147,6 +147,12 @@ class DetectorConfig:
     #: there). Such a scan is a pose break: no objects, and history and tracks before it are
     #: dropped (:attr:`Detector.pose_breaks`). 1: off.
     max_see_through: float = 0.4
+    #: Default mode: seconds of scans after which a beam that has returned in none of them is
+    #: blind (a sector the robot's own body, a mount or a cover blocks reads "no return" in
+    #: every scan): the free-space test does not ask it until it returns
+    #: (:attr:`Detector.blind_beams`). A beam into open space returns nothing too, hence the
+    #: watch. 0: off.
+    blind_after: float = 30.0
     #: Tracking of the detected objects.
     tracking: TrackerConfig = field(default_factory=TrackerConfig)
 

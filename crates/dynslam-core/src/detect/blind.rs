@@ -3,54 +3,75 @@
 //! those beams for open space would see every static thing that passes behind the blocked sector
 //! (out of its view, then back in view) as having walked into free space.
 //!
-//! A beam that has returned at least once since the detector started can see; until then its
-//! "no return" says nothing about the space it points into, and it is not asked (as if out of the
-//! field of view). The test is made when a place is asked about, not when a scan is kept, so
-//! the first return of a beam (a person crossing a beam that had only looked into open space)
-//! makes its earlier scans' "no return" count as open space again.
+//! A beam into open space returns nothing too, so a beam is taken for blind only after a
+//! watch: one that has returned in none of the scans of the first `after` seconds (and none
+//! since) is not asked (as if out of the field of view); one that has returned once can see.
+//! The test is made when a place is asked about, not when a scan is kept, so the first return
+//! of a beam (a person crossing a beam that had only looked into open space) makes its earlier
+//! scans' "no return" count as open space again. On an open field a narrow lidar's edge beams
+//! may not return for longer than the watch: they lose their open-space evidence until they do.
 
 use crate::geometry::RangeLimits;
 
 /// Which beams of the scans seen so far have returned at least once.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct BlindBeams {
+    /// Seconds of scans after which a beam that has never returned is blind; 0: never.
+    after: f64,
+    /// Stamps of the first and the last scan observed (of the current size).
+    watched: Option<(f64, f64)>,
     /// Per beam index, whether it has returned.
     returned: Vec<bool>,
     /// Beams that have not.
-    blind: usize,
+    never: usize,
 }
 
 impl BlindBeams {
-    /// Nothing seen yet: no beam is known to be blind.
-    pub fn new() -> Self {
-        Self::default()
+    /// Nothing seen yet: no beam is known to be blind. A beam that has not returned in `after`
+    /// seconds of scans is; `after` = 0 (or not finite) takes no beam for blind.
+    pub fn new(after: f64) -> Self {
+        Self { after: if after.is_finite() { after.max(0.0) } else { 0.0 }, ..Self::default() }
     }
 
-    /// Takes one scan's ranges: every beam that returned within `limits` can see. A scan with
-    /// another number of beams than the scans before starts the count over (another sensor, or
-    /// another resolution).
-    pub fn observe(&mut self, ranges: &[f64], limits: RangeLimits) {
-        if ranges.len() != self.returned.len() {
+    /// Takes one scan's ranges, taken at `stamp` (s, non-decreasing): every beam that returned
+    /// within `limits` can see. A scan with another number of beams than the scans before
+    /// starts the watch over (another sensor, or another resolution).
+    pub fn observe(&mut self, ranges: &[f64], limits: RangeLimits, stamp: f64) {
+        if ranges.len() != self.returned.len() || self.watched.is_none() {
             self.returned = vec![false; ranges.len()];
-            self.blind = ranges.len();
+            self.never = ranges.len();
+            self.watched = Some((stamp, stamp));
+        }
+        if let Some((first, _)) = self.watched {
+            self.watched = Some((first, stamp));
         }
         for (seen, &r) in self.returned.iter_mut().zip(ranges) {
             if !*seen && limits.is_valid(r) {
                 *seen = true;
-                self.blind -= 1;
+                self.never -= 1;
             }
         }
     }
 
-    /// Whether beam `k` of a scan of `beams` beams has never returned. False for a scan of
-    /// another size than those observed: nothing is known of its beams.
-    pub fn is_blind(&self, k: usize, beams: usize) -> bool {
-        beams == self.returned.len() && self.returned.get(k).is_some_and(|seen| !seen)
+    /// Whether the watch is over: `after` seconds of scans observed.
+    fn watched_enough(&self) -> bool {
+        self.after > 0.0 && self.watched.is_some_and(|(first, last)| last - first >= self.after)
     }
 
-    /// How many beams have never returned (of the scans of the size last observed).
+    /// Whether beam `k` of a scan of `beams` beams is blind: it has not returned in the watch
+    /// nor since. False for a scan of another size than those observed: nothing is known of
+    /// its beams.
+    pub fn is_blind(&self, k: usize, beams: usize) -> bool {
+        self.watched_enough() && beams == self.returned.len() && self.returned.get(k).is_some_and(|seen| !seen)
+    }
+
+    /// How many beams are blind now (of the scans of the size last observed).
     pub fn count(&self) -> usize {
-        self.blind
+        if self.watched_enough() {
+            self.never
+        } else {
+            0
+        }
     }
 }
 
@@ -61,31 +82,48 @@ mod tests {
     const LIMITS: RangeLimits = RangeLimits { min: 0.05, max: 10.0 };
 
     #[test]
-    fn a_beam_is_blind_until_it_returns() {
-        let mut blind = BlindBeams::new();
+    fn a_beam_is_blind_after_the_watch_until_it_returns() {
+        let mut blind = BlindBeams::new(2.0);
         assert!(!blind.is_blind(0, 4), "nothing observed: nothing known");
         // Beam 0 returns, beam 1 reads the maximum range, beam 2 NaN, beam 3 zero.
-        blind.observe(&[2.0, 10.0, f64::NAN, 0.0], LIMITS);
+        blind.observe(&[2.0, 10.0, f64::NAN, 0.0], LIMITS, 0.0);
+        blind.observe(&[2.0, 10.0, f64::NAN, 0.0], LIMITS, 1.9);
+        assert_eq!(blind.count(), 0, "still watching: a beam into open space returns nothing too");
+        assert!(!blind.is_blind(1, 4));
+        blind.observe(&[2.0, 10.0, f64::NAN, 0.0], LIMITS, 2.0);
         assert_eq!(blind.count(), 3);
         assert!(!blind.is_blind(0, 4));
         assert!(blind.is_blind(1, 4) && blind.is_blind(2, 4) && blind.is_blind(3, 4));
         // Beam 1 returns once: it can see from then on, whatever it reads after.
-        blind.observe(&[f64::INFINITY, 3.0, f64::NAN, 0.01], LIMITS);
-        blind.observe(&[f64::INFINITY, 10.0, f64::NAN, 0.0], LIMITS);
+        blind.observe(&[f64::INFINITY, 3.0, f64::NAN, 0.01], LIMITS, 2.1);
+        blind.observe(&[f64::INFINITY, 10.0, f64::NAN, 0.0], LIMITS, 2.2);
         assert_eq!(blind.count(), 2);
         assert!(!blind.is_blind(0, 4) && !blind.is_blind(1, 4), "returned once");
         assert!(blind.is_blind(2, 4) && blind.is_blind(3, 4), "0.01 is below the minimum range");
     }
 
     #[test]
-    fn another_scan_size_starts_over_and_is_not_judged() {
-        let mut blind = BlindBeams::new();
-        blind.observe(&[10.0, 10.0], LIMITS);
+    fn another_scan_size_starts_the_watch_over_and_is_not_judged() {
+        let mut blind = BlindBeams::new(1.0);
+        blind.observe(&[10.0, 10.0], LIMITS, 0.0);
+        blind.observe(&[10.0, 10.0], LIMITS, 1.0);
         assert!(blind.is_blind(1, 2));
         assert!(!blind.is_blind(1, 3), "a scan of three beams is not the one observed");
-        blind.observe(&[1.0, 10.0, 1.0], LIMITS);
+        blind.observe(&[1.0, 10.0, 1.0], LIMITS, 1.5);
+        assert_eq!(blind.count(), 0, "a new watch");
+        blind.observe(&[1.0, 10.0, 1.0], LIMITS, 2.5);
         assert_eq!(blind.count(), 1);
         assert!(blind.is_blind(1, 3) && !blind.is_blind(0, 3) && !blind.is_blind(2, 3));
         assert!(!blind.is_blind(7, 3), "beyond the scan");
+    }
+
+    #[test]
+    fn no_watch_takes_no_beam_for_blind() {
+        for after in [0.0, f64::NAN, -1.0] {
+            let mut blind = BlindBeams::new(after);
+            blind.observe(&[10.0], LIMITS, 0.0);
+            blind.observe(&[10.0], LIMITS, 100.0);
+            assert!(!blind.is_blind(0, 1) && blind.count() == 0, "after = {after}");
+        }
     }
 }

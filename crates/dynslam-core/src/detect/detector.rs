@@ -165,6 +165,14 @@ pub struct DetectorConfig {
     /// before it are dropped, since nothing can be compared across it
     /// ([`Detector::pose_breaks`] counts them). 1 turns the check off. Default 0.4.
     pub max_see_through: f64,
+    /// Default mode: seconds of scans after which a beam that has returned in none of them is
+    /// blind (a sector the robot's own body, a mount or a cover blocks reads "no return" in every
+    /// scan): the free-space test does not ask it until it returns ([`crate::detect::blind`]).
+    /// A beam into open space returns nothing too, hence the watch. 0 turns it off. Default 30:
+    /// on the moving-robot bag 135 of 768 beams never return (two sectors the wheelchair
+    /// blocks), and the static clutter passing behind one came out of it as movers; a beam of
+    /// the stationary bag's that looks into open space returned within 23 s in 9 of 10.
+    pub blind_after: f64,
     /// Tracking of the detected objects.
     pub tracking: TrackerConfig,
 }
@@ -204,6 +212,7 @@ impl Default for DetectorConfig {
             continue_speed: 0.3,
             continue_extent: 1.0,
             max_see_through: 0.4,
+            blind_after: 30.0,
             tracking: TrackerConfig::default(),
         }
     }
@@ -274,6 +283,9 @@ impl DetectorConfig {
             return Err(CoreError::OutOfRange { field: "static_share".into(), value: self.static_share, expected: "in [0, 1]".into() });
         }
         finite("max_see_through", self.max_see_through)?;
+        if !(finite("blind_after", self.blind_after)? >= 0.0) {
+            return Err(CoreError::OutOfRange { field: "blind_after".into(), value: self.blind_after, expected: ">= 0".into() });
+        }
         if !(0.0..=1.0).contains(&self.max_see_through) || self.max_see_through == 0.0 {
             return Err(CoreError::OutOfRange { field: "max_see_through".into(), value: self.max_see_through, expected: "in (0, 1]".into() });
         }
@@ -412,7 +424,8 @@ impl Detector {
     pub fn new(config: DetectorConfig) -> Result<Self> {
         config.validate()?;
         let tracker = Tracker::new(config.tracking.clone())?;
-        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new(), pending: VecDeque::new(), pose_breaks: 0, blind: BlindBeams::new() })
+        let blind = BlindBeams::new(config.blind_after);
+        Ok(Self { config, history: VecDeque::new(), tracker, last_stamp: None, directions: BeamDirections::default(), moving_beams: Vec::new(), pending: VecDeque::new(), pose_breaks: 0, blind })
     }
 
     /// The configuration.
@@ -440,9 +453,10 @@ impl Detector {
         self.pose_breaks
     }
 
-    /// How many beams of the scans so far have never returned (default mode: the free-space
-    /// test does not ask them; see [`crate::detect::blind`]). On the moving-robot bag 135 of
-    /// 768: two sectors the wheelchair's body blocks, read as "no return" in every scan.
+    /// How many beams are blind now: they have returned in none of the scans so far, which
+    /// span [`DetectorConfig::blind_after`] or more (default mode: the free-space test does not
+    /// ask them; see [`crate::detect::blind`]). On the moving-robot bag 135 of 768: two sectors
+    /// the wheelchair's body blocks, read as "no return" in every scan.
     pub fn blind_beams(&self) -> usize {
         self.blind.count()
     }
@@ -464,7 +478,7 @@ impl Detector {
         self.directions.update(scan.angles);
         let sp = self.directions.to_global(scan.ranges, pose, scan.limits)?;
         // Before any query: a beam's first return makes its earlier "no return" open space.
-        self.blind.observe(scan.ranges, scan.limits);
+        self.blind.observe(scan.ranges, scan.limits, stamp);
         if sp.points.is_empty() {
             // Still advance the tracker so that tracks age.
             self.last_stamp = Some(stamp);
@@ -1101,20 +1115,20 @@ mod tests {
         assert_eq!(objects, with_pose_jump("busy-hall", Pose2::new(0.0, 0.0, 0.0), 1.0).0);
     }
 
-    /// Objects, blind beams and blocked beams of `static-scene` (seed 2, no lag, as the closed
-    /// loop runs) when the beams at bearings 30-150° read "no return" in every scan (a sector
-    /// the robot's own body blocks), except in the first scan when `returned_once`. The shelves
-    /// beside the path stay hidden behind it for longer than the history kept.
-    fn with_blocked_sector(returned_once: bool) -> (usize, usize, usize) {
+    /// Objects, blind beams and blocked beams of `static-scene` (seed 2, 10 s; no lag, as the
+    /// closed loop runs) when the beams at bearings 30-150° read "no return" in every scan (a
+    /// sector the robot's own body blocks), with a watch of `blind_after` s. The shelves beside
+    /// the path stay hidden behind the sector for longer than the history kept.
+    fn with_blocked_sector(blind_after: f64) -> (usize, usize, usize) {
         let mut sim = Simulator::new(scenarios::get("static-scene").expect("built-in"), 2).expect("sim");
         let angles = sim.angles().to_vec();
         let limits = RangeLimits { min: sim.lidar().range_min, max: sim.lidar().range_max };
         let blocked: Vec<usize> = (0..angles.len()).filter(|&k| (30f64.to_radians()..150f64.to_radians()).contains(&angles[k])).collect();
-        let mut detector = Detector::new(DetectorConfig { lag: 0.0, ..DetectorConfig::default() }).expect("config");
+        let mut detector = Detector::new(DetectorConfig { lag: 0.0, blind_after, ..DetectorConfig::default() }).expect("config");
         let mut objects = 0;
         while let Some(mut scan) = sim.next_scan() {
             for &k in &blocked {
-                scan.ranges[k] = if returned_once && scan.index == 0 { 2.0 } else { limits.max };
+                scan.ranges[k] = limits.max;
             }
             let input = ScanInput { index: scan.index, stamp: scan.stamp, ranges: &scan.ranges, angles: &angles, limits };
             objects += detector.update(&input, scan.pose).expect("valid scan").len();
@@ -1125,13 +1139,13 @@ mod tests {
 
     #[test]
     fn a_sector_that_never_returns_is_not_open_space() {
-        let (objects, blind, blocked) = with_blocked_sector(false);
+        let (objects, blind, blocked) = with_blocked_sector(1.0);
         assert!((239..=241).contains(&blocked), "the 120° sector at 0.5°: {blocked}");
         assert_eq!(blind, blocked);
         assert_eq!(objects, 0, "what passes behind the blocked sector did not walk into free space");
-        // The same sector after one return is a view of open space: the static things that come
-        // out from behind it are taken for movers (what the blind-beam test prevents).
-        let (objects, blind, _) = with_blocked_sector(true);
+        // Taken for open space, the sector shows the static things that come out from behind it
+        // as movers.
+        let (objects, blind, _) = with_blocked_sector(0.0);
         assert_eq!(blind, 0);
         assert!(objects > 0, "{objects} objects");
     }

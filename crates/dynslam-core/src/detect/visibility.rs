@@ -88,7 +88,7 @@ impl RangeImage {
     /// nothing counted). Beams that ended between the two margins, and beams outside the field of
     /// view, are undecided.
     pub fn evidence_around(&self, p: &Point2<f64>, margins: Margins) -> Evidence {
-        self.evidence_seen(p, margins, &BlindBeams::new())
+        self.evidence_seen(p, margins, &BlindBeams::new(0.0))
     }
 
     /// As [`RangeImage::evidence_around`], but the beams that `blind` says have never returned
@@ -281,20 +281,23 @@ mod tests {
         // Beams 84-89 and 92-97 read no return, the bracketing pair 90-91 passed the point.
         let no_return: Vec<(usize, f64)> = (84..90).chain(92..98).map(|k| (k, 10.0)).collect();
         let img = scan_with(&no_return);
-        let mut blind = BlindBeams::new();
+        let mut blind = BlindBeams::new(1.0);
         assert_eq!(img.evidence_seen(&p, m, &blind), Evidence::Open, "nothing known: no return is open space");
         // Those beams have never returned: not asked, the pair alone says the place was free.
         let mut ranges = vec![6.0; 181];
         for &(k, r) in &no_return {
             ranges[k] = r;
         }
-        blind.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 });
+        blind.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 }, 0.0);
+        assert_eq!(img.evidence_seen(&p, m, &blind), Evidence::Open, "still watching");
+        blind.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 }, 1.0);
         assert_eq!(blind.count(), 12);
         assert_eq!(img.evidence_seen(&p, m, &blind), Evidence::Free);
         // A bracketing beam that never returned leaves the place unseen.
         ranges[90] = 10.0;
-        let mut pair = BlindBeams::new();
-        pair.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 });
+        let mut pair = BlindBeams::new(1.0);
+        pair.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 }, 0.0);
+        pair.observe(&ranges, RangeLimits { min: 0.1, max: 10.0 }, 1.0);
         let img = scan_with(&[(90, 10.0)]);
         assert_eq!(img.evidence_around(&p, m), Evidence::Open);
         assert_eq!(img.evidence_seen(&p, m, &pair), Evidence::Unknown);
