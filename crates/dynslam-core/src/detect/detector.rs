@@ -401,6 +401,10 @@ struct Pending {
     found: Vec<Candidate>,
 }
 
+/// Depth (m) of a body behind its near face: a return this much short of a point, along the
+/// point's beam, still holds the point's place (the lag's test of what stays).
+const HELD_DEPTH: f64 = 0.3;
+
 /// Most returns of a scan that [`Detector::pose_breaks`]'s test asks the scan before about.
 const SEE_THROUGH_SAMPLES: usize = 256;
 
@@ -565,7 +569,9 @@ impl Detector {
 
     /// Whether scan `f` saw the place of `points` held: half or more of the points it saw
     /// (free or occupied) occupied, within the margins of the flicker test (a wall just behind a
-    /// walker is not the walker). None when it saw none of them.
+    /// walker is not the walker), or hidden by a return at most [`HELD_DEPTH`] short of them
+    /// (the near face of what stands there: a body or a piece of furniture is seen by other
+    /// parts of it as the view moves). None when it saw none of them.
     fn holds(&self, f: &Frame, points: &[Point2<f64>]) -> Option<bool> {
         let origin = f.image.pose().position();
         let (mut seen, mut occupied) = (0usize, 0usize);
@@ -577,6 +583,20 @@ impl Detector {
                     occupied += 1;
                 }
                 Evidence::Free | Evidence::Open => seen += 1,
+                Evidence::Occluded => {
+                    // The near face of what stands there: a return within HELD_DEPTH short of
+                    // the point along its beam.
+                    let rho = (p - origin).norm();
+                    if rho > HELD_DEPTH {
+                        let half = 0.5 * HELD_DEPTH;
+                        let nearer = origin + (p - origin) * ((rho - half) / rho);
+                        let face = Margins { free: margins.free.max(half), occupied: half, angle: margins.angle };
+                        if f.image.evidence_seen(&nearer, face, &self.blind) == Evidence::Occupied {
+                            seen += 1;
+                            occupied += 1;
+                        }
+                    }
+                }
                 _ => {}
             }
         }
@@ -1302,6 +1322,49 @@ mod tests {
         for o in &lagged {
             assert!(at_once.iter().any(|a| a.scan_index == o.scan_index && (a.center - o.center).norm() < 1e-12), "{o:?}");
         }
+    }
+
+    /// A stationary sensor (180 beams over 180°, walls 4 m off) while a surface 1.8 m off at
+    /// bearings -50..-30° comes into view at 1.5 s and, from 1.7 s on, returns from `depth` (m)
+    /// short of where it was first seen (the near face of a body seen first by its far edge); a
+    /// walker 2 m off crosses bearings 5..90° at 0.35 m/s. Lag 3 s; the objects, pooled.
+    fn surface_with_near_face(depth: f64) -> Vec<DynamicObject> {
+        let angles: Vec<f64> = (0..=180).map(|i| (i as f64 - 90.0).to_radians()).collect();
+        let mut d = Detector::new(DetectorConfig::default()).expect("config");
+        let mut objects = Vec::new();
+        for k in 0..80usize {
+            let stamp = 0.1 * k as f64;
+            let walker = 95 + k as i64;
+            let ranges: Vec<f64> = (0..=180i64)
+                .map(|i| {
+                    if (i - walker).abs() <= 5 {
+                        2.0 + 0.002 * ((i - walker) * (i - walker)) as f64
+                    } else if (40..=60).contains(&i) && stamp >= 1.5 {
+                        1.8 - if stamp >= 1.7 { depth } else { 0.0 }
+                    } else {
+                        4.0
+                    }
+                })
+                .collect();
+            let input = ScanInput { index: k, stamp, ranges: &ranges, angles: &angles, limits: LIMITS };
+            objects.extend(d.update(&input, Pose2::default()).expect("valid"));
+        }
+        objects.extend(d.finish().expect("finish"));
+        objects
+    }
+
+    #[test]
+    fn a_place_behind_a_near_face_that_stays_is_held() {
+        let on_surface = |o: &&DynamicObject| o.center.y < -0.5;
+        let walker = |objects: &[DynamicObject]| objects.iter().filter(|o| o.center.y > 0.0).count();
+        // Returns 0.2 m short of the points the surface was first seen by: its place is held.
+        let held = surface_with_near_face(0.2);
+        assert_eq!(held.iter().filter(on_surface).count(), 0, "{held:?}");
+        // 0.6 m short is something else in front: the first points' place is not known to stay.
+        let apart = surface_with_near_face(0.6);
+        assert!(apart.iter().any(|o| on_surface(&o)), "{apart:?}");
+        // The walker is kept either way.
+        assert!(walker(&held) >= 60 && walker(&held) == walker(&apart), "{} {}", walker(&held), walker(&apart));
     }
 
     /// A walker crossing from where a wall returns behind it into where nothing does: with
