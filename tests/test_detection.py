@@ -113,6 +113,7 @@ def test_from_toml_unknown_key_names_the_file_and_key(tmp_path: Path) -> None:
         ("min_fill = 1.5\n", "min_fill"),
         ("min_run = 0\n", "min_run"),
         ("comparison_ages = []\n", "comparison_ages"),
+        ("blind_after = -1.0\n", "blind_after"),
         ("[tracking]\nmeasurement_std = -0.1\n", "measurement_std"),
     ],
 )

@@ -38,9 +38,37 @@ def test_moving_robot_bag_few_objects_on_structure_and_people_found(tmp_path):
     row = _bench().run_detection(MOVING.name, "log", [], tmp_path, [])
     assert row.scans == 873
     # Before the noise-aware free-space test: 201 per 100 scans on static structure, recall 0.73;
-    # at 52a7bfa 18.6 and 0.77; with the 3 s lag 1.7 and 0.76.
-    assert 100 * row.static / row.scans <= 3, row
-    assert row.recall is not None and row.recall >= 0.7, row
+    # at 52a7bfa 18.6 and 0.77; with the 3 s lag 1.7 and 0.76; with blind beams and the near
+    # face holding a place 0.7 and 0.76.
+    assert 100 * row.static / row.scans <= 1.2, row
+    assert row.recall is not None and row.recall >= 0.74, row
+
+
+@needs_data
+def test_moving_robot_bag_with_slam_poses_few_objects_on_structure(tmp_path):
+    row = _bench().run_detection(MOVING.name, "slam", [], tmp_path, [])
+    assert row.scans == 873
+    # 3.7 per 100 scans on structure (recall 0.75) before the blocked sectors' beams were taken
+    # for blind and the near face of what stays held its place; 1.7 (recall 0.75) after.
+    assert 100 * row.static / row.scans <= 2.0, row
+    assert row.recall is not None and row.recall >= 0.73, row
+
+
+@needs_data
+def test_the_moving_bags_blocked_sectors_are_blind():
+    from dynslam.perception.detection import Detector, DetectorConfig
+
+    detector = Detector(DetectorConfig(lag=0.0))
+    blind = []
+    for scan in open_dataset(MOVING):
+        detector.update(scan)
+        blind.append(detector.blind_beams)
+    # Beams 0-51, 587-666 and 765-767 of 768 read 0, inf or NaN in all 873 scans (the
+    # wheelchair's body); none is blind before the 30 s watch (225 scans at 7.5 Hz) is over, and
+    # after it a beam is blind until its first return.
+    assert blind[-1] == 135
+    assert blind[200] == 0 and 135 <= blind[240] <= 140
+    assert all(a >= b for a, b in zip(blind[240:], blind[241:]))
 
 
 STATIONARY = DATA / "people-stationary-robot.bag"
