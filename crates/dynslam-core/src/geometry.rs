@@ -53,11 +53,36 @@ impl Pose2 {
 /// Wraps an angle to (-π, π].
 pub fn wrap_angle(a: f64) -> f64 {
     let two_pi = std::f64::consts::TAU;
-    let mut w = a.rem_euclid(two_pi);
+    let mut w = rem_euclid_tau(a);
     if w > std::f64::consts::PI {
         w -= two_pi;
     }
     w
+}
+
+/// `a.rem_euclid(TAU)`, bit for bit, without the call to `fmod` when |a| < 2π: there `a % 2π` is
+/// `a` itself, and most angles the free-space test wraps (a bearing less a heading) lie there.
+pub fn rem_euclid_tau(a: f64) -> f64 {
+    let two_pi = std::f64::consts::TAU;
+    let r = if a.abs() < two_pi { a } else { a % two_pi };
+    if r < 0.0 {
+        r + two_pi
+    } else {
+        r
+    }
+}
+
+/// `v.floor() as i64`, bit for bit for every `v` (saturating, NaN to 0), without the call to
+/// `floor` that baseline x86-64 (no SSE4.1) makes of it.
+pub fn floor_to_i64(v: f64) -> i64 {
+    // The cast truncates towards zero (and saturates); below zero a fractional part makes the
+    // truncation one too high. Saturated at i64::MIN it stays there, as the floor's cast does.
+    let t = v as i64;
+    if (t as f64) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
 }
 
 /// The interval of ranges a lidar reports as real returns.
@@ -225,6 +250,25 @@ mod tests {
             assert!((a - b).norm() < 1e-12);
         }
         assert!(dirs.to_global(&ranges[..10], pose, LIMITS).is_err());
+    }
+
+    #[test]
+    fn fast_wrap_and_floor_equal_the_library_ones_bit_for_bit() {
+        let tau = std::f64::consts::TAU;
+        let mut values = vec![0.0, -0.0, tau, -tau, 2.0 * tau, -2.0 * tau, 1e300, -1e300, 9.3e18, -9.3e18, 4.5e15, -4.5e15, 0.5, -0.5, -1.0, 3.0, -7.25];
+        values.extend([f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, i64::MIN as f64, i64::MAX as f64]);
+        values.extend([tau.next_up(), tau.next_down(), (-tau).next_up(), (-tau).next_down()]);
+        // A deterministic sweep over magnitudes and fractions.
+        let mut x = 0.123_456_789f64;
+        for i in 0..20_000 {
+            x = (x * 3.987_654_321).fract();
+            let v = (x - 0.5) * 10f64.powi(i % 22 - 4);
+            values.extend([v, v.trunc(), v.trunc().next_up(), v.trunc().next_down()]);
+        }
+        for v in values {
+            assert_eq!(rem_euclid_tau(v).to_bits(), v.rem_euclid(tau).to_bits(), "rem_euclid({v:e})");
+            assert_eq!(floor_to_i64(v), v.floor() as i64, "floor({v:e})");
+        }
     }
 
     #[test]

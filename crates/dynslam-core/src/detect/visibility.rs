@@ -5,7 +5,7 @@
 
 use nalgebra::Point2;
 
-use crate::geometry::{wrap_angle, Pose2, RangeLimits};
+use crate::geometry::{floor_to_i64, rem_euclid_tau, wrap_angle, Pose2, RangeLimits};
 
 /// What a scan saw at a point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,23 +35,85 @@ pub struct Margins {
     pub angle: f64,
 }
 
+/// Largest window index (in beam spacings) a query asks: within 2^52 an index and its neighbours
+/// are exact in floating point and far from overflowing.
+const WINDOW_LIMIT: f64 = 4.5e15;
+
+/// What the beams of a query's window said so far.
+struct Tally {
+    asked: usize,
+    passed: usize,
+    /// Whether both beams that bracket the point's bearing passed it (or returned nothing).
+    bracket_free: bool,
+    open: bool,
+    occluded: bool,
+}
+
+impl Tally {
+    /// Counts one beam's evidence (`bracket`: one of the pair around the bearing); true when it
+    /// ended at the point, which decides the query.
+    fn add(&mut self, evidence: Evidence, bracket: bool) -> bool {
+        self.asked += 1;
+        match evidence {
+            Evidence::Occupied => return true,
+            Evidence::Free => self.passed += 1,
+            Evidence::Open => {
+                self.passed += 1;
+                self.open = true;
+            }
+            Evidence::Occluded => {
+                self.occluded = true;
+                self.bracket_free &= !bracket;
+            }
+            Evidence::Unknown => self.bracket_free &= !bracket,
+        }
+        false
+    }
+}
+
 /// One scan in polar form, for visibility queries.
 #[derive(Debug, Clone)]
 pub struct RangeImage {
     pose: Pose2,
+    /// Per beam what a query needs of it, classified once rather than at every query: the
+    /// range of a return within the limits, +∞ for no return taken as free space to the
+    /// maximum range, NaN for a beam that says nothing (invalid, or no return not taken as free).
     ranges: Vec<f64>,
     start: f64,
     step: f64,
     limits: RangeLimits,
-    no_return_is_free: bool,
+    /// What every query asks of the beam geometry: `step * n`, whether that is a full turn,
+    /// the last beam's bearing `step * (n - 1)` and the bearing beyond which window indices
+    /// would not be exact.
+    span: f64,
+    full_turn: bool,
+    last: f64,
+    window_limit: f64,
 }
 
 impl RangeImage {
     /// A range image of a scan with uniformly spaced beams `start + i * step` (step > 0).
     /// With `no_return_is_free`, a beam without a return counts as free up to the maximum range
     /// (right for a lidar whose beams die in open space; wrong where dropouts are common).
-    pub fn new(pose: Pose2, ranges: Vec<f64>, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool) -> Self {
-        Self { pose, ranges, start, step, limits, no_return_is_free }
+    pub fn new(pose: Pose2, mut ranges: Vec<f64>, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool) -> Self {
+        for r in &mut ranges {
+            *r = if r.is_nan() || *r <= 0.0 || *r <= limits.min {
+                f64::NAN
+            } else if *r >= limits.max {
+                if no_return_is_free {
+                    f64::INFINITY
+                } else {
+                    f64::NAN
+                }
+            } else {
+                *r
+            };
+        }
+        let n = ranges.len();
+        let span = step * n as f64;
+        let full_turn = span >= std::f64::consts::TAU - 1e-9;
+        let last = if n > 0 { step * (n - 1) as f64 } else { 0.0 };
+        Self { pose, ranges, start, step, limits, span, full_turn, last, window_limit: step * WINDOW_LIMIT }
     }
 
     /// The laser pose of the scan.
@@ -66,7 +128,7 @@ impl RangeImage {
 
     /// The range of beam `k` when it returned from something (within the limits).
     pub fn range(&self, k: usize) -> Option<f64> {
-        self.ranges.get(k).copied().filter(|r| r.is_finite() && *r > self.limits.min && *r < self.limits.max)
+        self.ranges.get(k).copied().filter(|r| r.is_finite())
     }
 
     /// The angle between beams.
@@ -94,52 +156,70 @@ impl RangeImage {
             return Evidence::Unknown;
         }
         let bearing = wrap_angle(dy.atan2(dx) - self.pose.theta);
-        let mut rel = (bearing - self.start).rem_euclid(std::f64::consts::TAU);
-        let span = self.step * n as f64;
-        let full_turn = span >= std::f64::consts::TAU - 1e-9;
-        if !full_turn && rel > self.step * (n - 1) as f64 {
+        let mut rel = rem_euclid_tau(bearing - self.start);
+        let full_turn = self.full_turn;
+        if !full_turn && rel > self.last {
             // Just before the first beam (rel wrapped near a full turn) is out of view too.
             return Evidence::Unknown;
         }
         if full_turn {
-            rel = rel.min(span);
+            rel = rel.min(self.span);
         }
         let half = margins.angle.max(0.0).min(std::f64::consts::PI);
-        let nominal = (rel / self.step).floor() as i64;
-        let lo = ((rel - half) / self.step).floor() as i64;
-        let hi = ((rel + half) / self.step).floor() as i64 + 1;
-        let (mut asked, mut passed) = (0usize, 0usize);
-        let mut bracket_free = true;
-        let mut open = false;
-        let mut occluded = false;
-        for k in lo..=hi {
-            let beam = if full_turn {
-                Some(k.rem_euclid(n as i64) as usize)
-            } else if (0..n as i64).contains(&k) {
+        if rel + half >= self.window_limit {
+            // Beams too close together for their indices to count (under 1e-15 rad apart).
+            return Evidence::Unknown;
+        }
+        let nominal = floor_to_i64(rel / self.step);
+        let lo = floor_to_i64((rel - half) / self.step);
+        let hi = floor_to_i64((rel + half) / self.step) + 1;
+        let n_i = n as i64;
+        let mut tally = Tally { asked: 0, passed: 0, bracket_free: true, open: false, occluded: false };
+        // Outward from the point's bearing, which lies between beams `nominal` and `nominal + 1`:
+        // a beam that ended at the point decides at once, and it is most often one of the nearest,
+        // while what the other beams add up to does not depend on the order they are asked in.
+        // On a full turn window index k is beam k mod n, stepped along rather than divided.
+        let first = if !full_turn {
+            0
+        } else if (0..n_i).contains(&nominal) {
+            // As it almost always is: rel lies within [0, step * n].
+            nominal as usize
+        } else {
+            nominal.rem_euclid(n_i) as usize
+        };
+        let (mut down, mut down_beam) = (nominal, first);
+        let (mut up, mut up_beam) = (nominal + 1, if first + 1 == n { 0 } else { first + 1 });
+        let beam_of = |k: i64, wrapped: usize| {
+            if full_turn {
+                Some(wrapped)
+            } else if (0..n_i).contains(&k) {
                 Some(k as usize)
-            } else if k == n as i64 && rel <= self.step * (n - 1) as f64 {
+            } else if k == n_i && rel <= self.last {
                 // The upper bracket of the last beam's own bearing: the last beam again.
                 Some(n - 1)
             } else {
                 None
-            };
-            let evidence = beam.map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
-            let bracket = k == nominal || k == nominal + 1;
-            asked += 1;
-            match evidence {
-                Evidence::Occupied => return Evidence::Occupied,
-                Evidence::Free => passed += 1,
-                Evidence::Open => {
-                    passed += 1;
-                    open = true;
+            }
+        };
+        while down >= lo || up <= hi {
+            if down >= lo {
+                let evidence = beam_of(down, down_beam).map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
+                if tally.add(evidence, down == nominal) {
+                    return Evidence::Occupied;
                 }
-                Evidence::Occluded => {
-                    occluded = true;
-                    bracket_free &= !bracket;
+                down -= 1;
+                down_beam = if down_beam == 0 { n - 1 } else { down_beam - 1 };
+            }
+            if up <= hi {
+                let evidence = beam_of(up, up_beam).map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
+                if tally.add(evidence, up == nominal + 1) {
+                    return Evidence::Occupied;
                 }
-                Evidence::Unknown => bracket_free &= !bracket,
+                up += 1;
+                up_beam = if up_beam + 1 == n { 0 } else { up_beam + 1 };
             }
         }
+        let Tally { asked, passed, bracket_free, open, occluded } = tally;
         // Any beam within the angular error that ended at the point says something may have been
         // there. Free needs the beams at the point's own bearing to have passed it, and most of
         // those around it: an edge just beside the bearing leaves it uncertain, while glass that
@@ -159,11 +239,11 @@ impl RangeImage {
 
     fn beam(&self, k: usize, rho: f64, margins: Margins) -> Evidence {
         let r = self.ranges[k];
-        if r.is_nan() || r <= 0.0 || r <= self.limits.min {
+        if r.is_nan() {
             return Evidence::Unknown;
         }
-        if r >= self.limits.max {
-            return if self.no_return_is_free { Evidence::Open } else { Evidence::Unknown };
+        if r == f64::INFINITY {
+            return Evidence::Open;
         }
         if r > rho + margins.free {
             Evidence::Free
