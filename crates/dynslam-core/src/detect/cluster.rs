@@ -3,6 +3,8 @@
 
 use nalgebra::Point2;
 
+use crate::geometry::floor_to_i64;
+
 /// Limits of a clustering.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClusterParams {
@@ -32,39 +34,49 @@ pub fn euclidean(points: &[Point2<f64>], params: ClusterParams) -> Vec<Vec<usize
     // Beyond ±2^52 cells a coordinate has no fractional part left to floor and casts would
     // saturate, merging distant cells: such points are left unconnected, like non-finite ones.
     let on_grid = |p: &Point2<f64>| (p.x / side).abs() < 4.5e15 && (p.y / side).abs() < 4.5e15;
-    let mut order: Vec<(i64, i64, usize)> = points
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| on_grid(p))
-        .map(|(i, p)| {
-            let (cx, cy) = cell(p);
-            (cx, cy, i)
-        })
-        .collect();
-    order.sort_unstable();
+    // A scan's points come in beam order, and neighbouring returns mostly share a cell: the runs
+    // of consecutive points in one cell are sorted rather than the points, a fraction as many.
+    // Runs of one cell sort by their first index, so each cell's points stay in index order, as
+    // sorting the points by (cell, index) would leave them.
+    let mut runs: Vec<(i64, i64, usize, usize)> = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        if !on_grid(p) {
+            continue;
+        }
+        let (cx, cy) = cell(p);
+        match runs.last_mut() {
+            Some((x, y, _, end)) if (*x, *y) == (cx, cy) && *end == i => *end = i + 1,
+            _ => runs.push((cx, cy, i, i + 1)),
+        }
+    }
+    runs.sort_unstable();
+    // Indices of the points, cell by cell.
+    let mut order: Vec<usize> = Vec::with_capacity(n);
     let mut cells: Vec<((i64, i64), usize, usize)> = Vec::new();
     // The bounds of each cell's points: most pairs of cells two apart are too far for any of
     // their points to meet, which the bounds tell without testing every pair.
     let mut bounds: Vec<[f64; 4]> = Vec::new();
-    for (k, &(cx, cy, i)) in order.iter().enumerate() {
-        let p = points[i];
+    for &(cx, cy, start, end) in &runs {
+        let k = order.len();
+        order.extend(start..end);
+        let first = points[start];
+        let b = points[start + 1..end]
+            .iter()
+            .fold([first.x, first.y, first.x, first.y], |b, p| [b[0].min(p.x), b[1].min(p.y), b[2].max(p.x), b[3].max(p.y)]);
         match (cells.last_mut(), bounds.last_mut()) {
-            (Some((key, _, end)), Some(b)) if *key == (cx, cy) => {
-                *end = k + 1;
-                *b = [b[0].min(p.x), b[1].min(p.y), b[2].max(p.x), b[3].max(p.y)];
+            (Some((key, _, e)), Some(a)) if *key == (cx, cy) => {
+                *e = order.len();
+                *a = [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])];
             }
             _ => {
-                cells.push(((cx, cy), k, k + 1));
-                bounds.push([p.x, p.y, p.x, p.y]);
+                cells.push(((cx, cy), k, order.len()));
+                bounds.push(b);
             }
         }
     }
     let mut sets = DisjointSets::new(n);
     for &(_, start, end) in &cells {
-        let first = order[start].2;
-        for &(_, _, i) in &order[start + 1..end] {
-            sets.union(first, i);
-        }
+        sets.gather(order[start], &order[start + 1..end]);
     }
     let tol2 = tol * tol;
     // Neighbour cells by cursors over the sorted cells rather than searches: for columns
@@ -92,14 +104,12 @@ pub fn euclidean(points: &[Point2<f64>], params: ClusterParams) -> Vec<Vec<usize
                     continue;
                 }
                 let there = &order[s..e];
-                if sets.find(here[0].2) == sets.find(there[0].2) {
+                if sets.find(here[0]) == sets.find(there[0]) {
                     continue;
                 }
-                let close = here.iter().any(|&(_, _, i)| {
-                    there.iter().any(|&(_, _, j)| (points[i] - points[j]).norm_squared() <= tol2)
-                });
+                let close = here.iter().any(|&i| there.iter().any(|&j| (points[i] - points[j]).norm_squared() <= tol2));
                 if close {
-                    sets.union(here[0].2, there[0].2);
+                    sets.union(here[0], there[0]);
                 }
             }
         }
@@ -127,16 +137,6 @@ pub fn euclidean(points: &[Point2<f64>], params: ClusterParams) -> Vec<Vec<usize
     segments
 }
 
-/// `v.floor() as i64` for |v| < 2^52, without the libm call that baseline x86-64 makes of floor.
-fn floor_to_i64(v: f64) -> i64 {
-    let t = v as i64;
-    if (t as f64) > v {
-        t - 1
-    } else {
-        t
-    }
-}
-
 fn singletons(n: usize, params: ClusterParams) -> Vec<Vec<usize>> {
     if params.min_points <= 1 && params.max_points >= 1 {
         (0..n).map(|i| vec![i]).collect()
@@ -162,6 +162,15 @@ impl DisjointSets {
             i = self.parent[i];
         }
         i
+    }
+
+    /// Joins `rest` to `first`, each still alone in its set: what a union of `first` with each
+    /// would leave, without the finds.
+    fn gather(&mut self, first: usize, rest: &[usize]) {
+        for &i in rest {
+            self.parent[i] = first;
+        }
+        self.size[first] += rest.len();
     }
 
     fn union(&mut self, a: usize, b: usize) {
@@ -254,6 +263,27 @@ mod tests {
             tol in 0.05f64..1.0,
         ) {
             let p: Vec<Point2<f64>> = xy.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+            let params = ClusterParams { tolerance: tol, min_points: 1, max_points: usize::MAX };
+            prop_assert_eq!(euclidean(&p, params), brute(&p, tol));
+        }
+
+        /// Points in scan order (each a short step from the one before, as neighbouring returns
+        /// lie), where runs of points share a cell.
+        #[test]
+        fn grid_clustering_of_walks_equals_all_pairs(
+            steps in prop::collection::vec((-0.15f64..0.15, -0.15f64..0.15, 0u8..8), 0..80),
+            tol in 0.05f64..1.0,
+        ) {
+            let mut at = Point2::new(0.0, 0.0);
+            let p: Vec<Point2<f64>> = steps
+                .iter()
+                .map(|&(dx, dy, jump)| {
+                    // Now and then a jump, as from a wall to a person in front of it.
+                    let scale = if jump == 0 { 10.0 } else { 1.0 };
+                    at += nalgebra::Vector2::new(dx * scale, dy * scale);
+                    at
+                })
+                .collect();
             let params = ClusterParams { tolerance: tol, min_points: 1, max_points: usize::MAX };
             prop_assert_eq!(euclidean(&p, params), brute(&p, tol));
         }
