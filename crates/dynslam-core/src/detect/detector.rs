@@ -532,6 +532,10 @@ impl Detector {
             let period = f.stamp - std::mem::replace(&mut previous, f.stamp);
             if self.holds(f, points) == Some(true) {
                 held += period;
+                // Periods are never negative, so the sum only grows: decided.
+                if 2.0 * held >= self.config.lag {
+                    return true;
+                }
             }
         }
         2.0 * held >= self.config.lag
@@ -543,7 +547,7 @@ impl Detector {
     fn holds(&self, f: &Frame, points: &[Point2<f64>]) -> Option<bool> {
         let origin = f.image.pose().position();
         let (mut seen, mut occupied) = (0usize, 0usize);
-        for p in points {
+        for (k, p) in points.iter().enumerate() {
             let margins = self.margins((p - origin).norm(), 0.5 * self.config.noise_sigmas, self.config.flicker_margin);
             match f.image.evidence_around(p, margins) {
                 Evidence::Occupied => {
@@ -552,6 +556,15 @@ impl Detector {
                 }
                 Evidence::Free | Evidence::Open => seen += 1,
                 _ => {}
+            }
+            // Decided once the points left cannot tip the half either way: all of them seen
+            // free, or all seen occupied.
+            let left = points.len() - k - 1;
+            if occupied > 0 && 2 * occupied >= seen + left {
+                return Some(true);
+            }
+            if 2 * (occupied + left) < seen {
+                return Some(false);
             }
         }
         (seen > 0).then_some(2 * occupied >= seen)
