@@ -50,22 +50,26 @@ struct Tally {
 }
 
 impl Tally {
-    /// Counts one beam's evidence (`bracket`: one of the pair around the bearing); true when it
-    /// ended at the point, which decides the query.
-    fn add(&mut self, evidence: Evidence, bracket: bool) -> bool {
+    /// Counts what a beam whose classified range is `r` (see [`RangeImage`]'s ranges; NaN also
+    /// for a beam outside the field of view) says of a point at range `rho`: it passed the point
+    /// when it ended beyond `far` (`rho` plus the free margin), hit it when it ended within
+    /// `occupied` of it. `bracket`: one of the pair around the bearing. True when it hit the
+    /// point, which decides the query.
+    fn beam(&mut self, r: f64, rho: f64, far: f64, occupied: f64, bracket: bool) -> bool {
         self.asked += 1;
-        match evidence {
-            Evidence::Occupied => return true,
-            Evidence::Free => self.passed += 1,
-            Evidence::Open => {
-                self.passed += 1;
-                self.open = true;
-            }
-            Evidence::Occluded => {
-                self.occluded = true;
-                self.bracket_free &= !bracket;
-            }
-            Evidence::Unknown => self.bracket_free &= !bracket,
+        if r == f64::INFINITY {
+            // No return, taken as free space up to the maximum range.
+            self.passed += 1;
+            self.open = true;
+        } else if r > far {
+            self.passed += 1;
+        } else if (r - rho).abs() <= occupied {
+            return true;
+        } else {
+            // Nearer than the point hides it; beyond it, but not by enough to be sure the beam
+            // passed it, or NaN, says nothing.
+            self.occluded |= r < rho;
+            self.bracket_free &= !bracket;
         }
         false
     }
@@ -189,30 +193,29 @@ impl RangeImage {
         };
         let (mut down, mut down_beam) = (nominal, first);
         let (mut up, mut up_beam) = (nominal + 1, if first + 1 == n { 0 } else { first + 1 });
-        let beam_of = |k: i64, wrapped: usize| {
+        let range_of = |k: i64, wrapped: usize| {
             if full_turn {
-                Some(wrapped)
+                self.ranges[wrapped]
             } else if (0..n_i).contains(&k) {
-                Some(k as usize)
+                self.ranges[k as usize]
             } else if k == n_i && rel <= self.last {
                 // The upper bracket of the last beam's own bearing: the last beam again.
-                Some(n - 1)
+                self.ranges[n - 1]
             } else {
-                None
+                f64::NAN
             }
         };
+        let far = rho + margins.free;
         while down >= lo || up <= hi {
             if down >= lo {
-                let evidence = beam_of(down, down_beam).map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
-                if tally.add(evidence, down == nominal) {
+                if tally.beam(range_of(down, down_beam), rho, far, margins.occupied, down == nominal) {
                     return Evidence::Occupied;
                 }
                 down -= 1;
                 down_beam = if down_beam == 0 { n - 1 } else { down_beam - 1 };
             }
             if up <= hi {
-                let evidence = beam_of(up, up_beam).map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
-                if tally.add(evidence, up == nominal + 1) {
+                if tally.beam(range_of(up, up_beam), rho, far, margins.occupied, up == nominal + 1) {
                     return Evidence::Occupied;
                 }
                 up += 1;
@@ -233,26 +236,6 @@ impl RangeImage {
         } else if occluded {
             Evidence::Occluded
         } else {
-            Evidence::Unknown
-        }
-    }
-
-    fn beam(&self, k: usize, rho: f64, margins: Margins) -> Evidence {
-        let r = self.ranges[k];
-        if r.is_nan() {
-            return Evidence::Unknown;
-        }
-        if r == f64::INFINITY {
-            return Evidence::Open;
-        }
-        if r > rho + margins.free {
-            Evidence::Free
-        } else if (r - rho).abs() <= margins.occupied {
-            Evidence::Occupied
-        } else if r < rho {
-            Evidence::Occluded
-        } else {
-            // Beyond the point, but not by enough to be sure the beam passed it.
             Evidence::Unknown
         }
     }
