@@ -244,6 +244,7 @@ impl RangeImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     const LIMITS: RangeLimits = RangeLimits { min: 0.1, max: 30.0 };
 
@@ -323,5 +324,114 @@ mod tests {
         assert_eq!(scan_with(&[(90, 3.12), (91, 3.12)]).evidence_around(&p, m), Evidence::Unknown);
         // No return on the bearing: open, weaker than free.
         assert_eq!(scan_with(&[(90, 10.0)]).evidence_around(&p, m), Evidence::Open);
+    }
+
+    /// The query as it was written before it was made cheaper (every beam of the window in
+    /// index order, each classified at the query, floor and rem_euclid from the library): the
+    /// oracle the query must agree with everywhere.
+    fn reference(ranges: &[f64], pose: Pose2, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool, p: &Point2<f64>, margins: Margins) -> Evidence {
+        let (dx, dy) = (p.x - pose.x, p.y - pose.y);
+        let rho = dx.hypot(dy);
+        let n = ranges.len();
+        if n == 0 || !rho.is_finite() || rho <= limits.min || rho >= limits.max {
+            return Evidence::Unknown;
+        }
+        let bearing = wrap_angle(dy.atan2(dx) - pose.theta);
+        let mut rel = (bearing - start).rem_euclid(std::f64::consts::TAU);
+        let span = step * n as f64;
+        let full_turn = span >= std::f64::consts::TAU - 1e-9;
+        if !full_turn && rel > step * (n - 1) as f64 {
+            return Evidence::Unknown;
+        }
+        if full_turn {
+            rel = rel.min(span);
+        }
+        let half = margins.angle.max(0.0).min(std::f64::consts::PI);
+        let nominal = (rel / step).floor() as i64;
+        let lo = ((rel - half) / step).floor() as i64;
+        let hi = ((rel + half) / step).floor() as i64 + 1;
+        let (mut asked, mut passed, mut bracket_free, mut open, mut occluded) = (0usize, 0usize, true, false, false);
+        for k in lo..=hi {
+            let beam = if full_turn {
+                Some(k.rem_euclid(n as i64) as usize)
+            } else if (0..n as i64).contains(&k) {
+                Some(k as usize)
+            } else if k == n as i64 && rel <= step * (n - 1) as f64 {
+                Some(n - 1)
+            } else {
+                None
+            };
+            let evidence = beam.map_or(Evidence::Unknown, |k| {
+                let r = ranges[k];
+                if r.is_nan() || r <= 0.0 || r <= limits.min {
+                    Evidence::Unknown
+                } else if r >= limits.max {
+                    if no_return_is_free { Evidence::Open } else { Evidence::Unknown }
+                } else if r > rho + margins.free {
+                    Evidence::Free
+                } else if (r - rho).abs() <= margins.occupied {
+                    Evidence::Occupied
+                } else if r < rho {
+                    Evidence::Occluded
+                } else {
+                    Evidence::Unknown
+                }
+            });
+            let bracket = k == nominal || k == nominal + 1;
+            asked += 1;
+            match evidence {
+                Evidence::Occupied => return Evidence::Occupied,
+                Evidence::Free => passed += 1,
+                Evidence::Open => {
+                    passed += 1;
+                    open = true;
+                }
+                Evidence::Occluded => {
+                    occluded = true;
+                    bracket_free &= !bracket;
+                }
+                Evidence::Unknown => bracket_free &= !bracket,
+            }
+        }
+        if bracket_free && 2 * passed >= asked {
+            if open { Evidence::Open } else { Evidence::Free }
+        } else if occluded {
+            Evidence::Occluded
+        } else {
+            Evidence::Unknown
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+        /// Random scans (full turns and partial fields, invalid and missing returns, any
+        /// heading) and points near and far: the query says exactly what the oracle says.
+        #[test]
+        fn the_query_agrees_with_the_plain_one(
+            ranges in prop::collection::vec(prop_oneof![
+                6 => 0.05f64..12.0,
+                1 => Just(f64::NAN),
+                1 => Just(0.0),
+                1 => Just(30.0),
+                1 => Just(f64::INFINITY),
+            ], 1..200),
+            full in any::<bool>(),
+            start in -4.0f64..4.0,
+            pose in (-3.0f64..3.0, -3.0f64..3.0, -20.0f64..20.0),
+            no_return_is_free in any::<bool>(),
+            points in prop::collection::vec((-15.0f64..15.0, -15.0f64..15.0), 1..40),
+            margins in (0.0f64..0.5, 0.0f64..0.5, 0.0f64..0.5),
+        ) {
+            let n = ranges.len();
+            let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
+            let pose = Pose2::new(pose.0, pose.1, pose.2);
+            let limits = RangeLimits { min: 0.1, max: 20.0 };
+            let margins = Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 };
+            let image = RangeImage::new(pose, ranges.clone(), start, step, limits, no_return_is_free);
+            for (x, y) in points {
+                let p = Point2::new(x, y);
+                prop_assert_eq!(image.evidence_around(&p, margins), reference(&ranges, pose, start, step, limits, no_return_is_free, &p, margins));
+            }
+        }
     }
 }
