@@ -6,7 +6,7 @@
 use nalgebra::Point2;
 
 use crate::detect::blind::BlindBeams;
-use crate::geometry::{wrap_angle, Pose2, RangeLimits};
+use crate::geometry::{floor_to_i64, rem_euclid_tau, wrap_angle, Pose2, RangeLimits};
 
 /// What a scan saw at a point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,23 +36,89 @@ pub struct Margins {
     pub angle: f64,
 }
 
+/// Largest window index (in beam spacings) a query asks: within 2^52 an index and its neighbours
+/// are exact in floating point and far from overflowing.
+const WINDOW_LIMIT: f64 = 4.5e15;
+
+/// What the beams of a query's window said so far.
+struct Tally {
+    asked: usize,
+    passed: usize,
+    /// Whether both beams that bracket the point's bearing passed it (or returned nothing).
+    bracket_free: bool,
+    open: bool,
+    occluded: bool,
+}
+
+impl Tally {
+    /// Counts what a beam whose classified range is `r` (see [`RangeImage`]'s ranges; NaN also
+    /// for a beam outside the field of view) says of a point at range `rho`: it passed the point
+    /// when it ended beyond `far` (`rho` plus the free margin), hit it when it ended within
+    /// `occupied` of it. `bracket`: one of the pair around the bearing. True when it hit the
+    /// point, which decides the query.
+    fn beam(&mut self, r: f64, rho: f64, far: f64, occupied: f64, bracket: bool) -> bool {
+        self.asked += 1;
+        if r == f64::INFINITY {
+            // No return, taken as free space up to the maximum range.
+            self.passed += 1;
+            self.open = true;
+        } else if r > far {
+            self.passed += 1;
+        } else if (r - rho).abs() <= occupied {
+            return true;
+        } else {
+            // Nearer than the point hides it; beyond it, but not by enough to be sure the beam
+            // passed it, or NaN, says nothing.
+            self.occluded |= r < rho;
+            self.bracket_free &= !bracket;
+        }
+        false
+    }
+}
+
 /// One scan in polar form, for visibility queries.
 #[derive(Debug, Clone)]
 pub struct RangeImage {
     pose: Pose2,
+    /// Per beam what a query needs of it, classified once rather than at every query: the
+    /// range of a return within the limits, +∞ for no return taken as free space to the
+    /// maximum range, NaN for a beam that says nothing (invalid, or no return not taken as free).
     ranges: Vec<f64>,
     start: f64,
     step: f64,
     limits: RangeLimits,
-    no_return_is_free: bool,
+    /// What every query asks of the beam geometry: `step * n`, whether that is a full turn,
+    /// the last beam's bearing `step * (n - 1)` and the bearing beyond which window indices
+    /// would not be exact.
+    span: f64,
+    full_turn: bool,
+    last: f64,
+    window_limit: f64,
 }
 
 impl RangeImage {
     /// A range image of a scan with uniformly spaced beams `start + i * step` (step > 0).
     /// With `no_return_is_free`, a beam without a return counts as free up to the maximum range
     /// (right for a lidar whose beams die in open space; wrong where dropouts are common).
-    pub fn new(pose: Pose2, ranges: Vec<f64>, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool) -> Self {
-        Self { pose, ranges, start, step, limits, no_return_is_free }
+    pub fn new(pose: Pose2, mut ranges: Vec<f64>, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool) -> Self {
+        for r in &mut ranges {
+            *r = if r.is_nan() || *r <= 0.0 || *r <= limits.min {
+                f64::NAN
+            } else if *r >= limits.max {
+                if no_return_is_free {
+                    f64::INFINITY
+                } else {
+                    f64::NAN
+                }
+            } else {
+                *r
+            };
+        }
+        let n = ranges.len();
+        let span = step * n as f64;
+        let full_turn = span >= std::f64::consts::TAU - 1e-9;
+        let last = if n > 0 { step * (n - 1) as f64 } else { 0.0 };
+        Self { pose, ranges, start, step, limits, span, full_turn, last, window_limit: step * WINDOW_LIMIT }
     }
 
     /// The laser pose of the scan.
@@ -67,7 +133,7 @@ impl RangeImage {
 
     /// The range of beam `k` when it returned from something (within the limits).
     pub fn range(&self, k: usize) -> Option<f64> {
-        self.ranges.get(k).copied().filter(|r| r.is_finite() && *r > self.limits.min && *r < self.limits.max)
+        self.ranges.get(k).copied().filter(|r| r.is_finite())
     }
 
     /// The angle between beams.
@@ -102,56 +168,79 @@ impl RangeImage {
             return Evidence::Unknown;
         }
         let bearing = wrap_angle(dy.atan2(dx) - self.pose.theta);
-        let mut rel = (bearing - self.start).rem_euclid(std::f64::consts::TAU);
-        let span = self.step * n as f64;
-        let full_turn = span >= std::f64::consts::TAU - 1e-9;
-        if !full_turn && rel > self.step * (n - 1) as f64 {
+        let mut rel = rem_euclid_tau(bearing - self.start);
+        let full_turn = self.full_turn;
+        if !full_turn && rel > self.last {
             // Just before the first beam (rel wrapped near a full turn) is out of view too.
             return Evidence::Unknown;
         }
         if full_turn {
-            rel = rel.min(span);
+            rel = rel.min(self.span);
         }
         let half = margins.angle.max(0.0).min(std::f64::consts::PI);
-        let nominal = (rel / self.step).floor() as i64;
-        let lo = ((rel - half) / self.step).floor() as i64;
-        let hi = ((rel + half) / self.step).floor() as i64 + 1;
-        let (mut asked, mut passed) = (0usize, 0usize);
-        let mut bracket_free = true;
-        let mut open = false;
-        let mut occluded = false;
-        for k in lo..=hi {
-            let beam = if full_turn {
-                Some(k.rem_euclid(n as i64) as usize)
-            } else if (0..n as i64).contains(&k) {
+        if rel + half >= self.window_limit {
+            // Beams too close together for their indices to count (under 1e-15 rad apart).
+            return Evidence::Unknown;
+        }
+        let nominal = floor_to_i64(rel / self.step);
+        let lo = floor_to_i64((rel - half) / self.step);
+        let hi = floor_to_i64((rel + half) / self.step) + 1;
+        let n_i = n as i64;
+        let mut tally = Tally { asked: 0, passed: 0, bracket_free: true, open: false, occluded: false };
+        // Outward from the point's bearing, which lies between beams `nominal` and `nominal + 1`:
+        // a beam that ended at the point decides at once, and it is most often one of the nearest,
+        // while what the other beams add up to does not depend on the order they are asked in.
+        // On a full turn window index k is beam k mod n, stepped along rather than divided.
+        let first = if !full_turn {
+            0
+        } else if (0..n_i).contains(&nominal) {
+            // As it almost always is: rel lies within [0, step * n].
+            nominal as usize
+        } else {
+            nominal.rem_euclid(n_i) as usize
+        };
+        let (mut down, mut down_beam) = (nominal, first);
+        let (mut up, mut up_beam) = (nominal + 1, if first + 1 == n { 0 } else { first + 1 });
+        let beam_of = |k: i64, wrapped: usize| {
+            if full_turn {
+                Some(wrapped)
+            } else if (0..n_i).contains(&k) {
                 Some(k as usize)
-            } else if k == n as i64 && rel <= self.step * (n - 1) as f64 {
+            } else if k == n_i && rel <= self.last {
                 // The upper bracket of the last beam's own bearing: the last beam again.
                 Some(n - 1)
             } else {
                 None
-            };
-            let bracket = k == nominal || k == nominal + 1;
-            if beam.is_some_and(|k| blind.is_blind(k, n)) {
-                bracket_free &= !bracket;
-                continue;
             }
-            let evidence = beam.map_or(Evidence::Unknown, |k| self.beam(k, rho, margins));
-            asked += 1;
-            match evidence {
-                Evidence::Occupied => return Evidence::Occupied,
-                Evidence::Free => passed += 1,
-                Evidence::Open => {
-                    passed += 1;
-                    open = true;
+        };
+        let far = rho + margins.free;
+        // Whether window beam `k` (beam `wrapped` on a full turn) ended at the point; a beam
+        // that never returned is not asked, and as a bracket it leaves the point unseen.
+        let ask = |tally: &mut Tally, k: i64, wrapped: usize, bracket: bool| match beam_of(k, wrapped) {
+            Some(b) if blind.is_blind(b, n) => {
+                tally.bracket_free &= !bracket;
+                false
+            }
+            Some(b) => tally.beam(self.ranges[b], rho, far, margins.occupied, bracket),
+            None => tally.beam(f64::NAN, rho, far, margins.occupied, bracket),
+        };
+        while down >= lo || up <= hi {
+            if down >= lo {
+                if ask(&mut tally, down, down_beam, down == nominal) {
+                    return Evidence::Occupied;
                 }
-                Evidence::Occluded => {
-                    occluded = true;
-                    bracket_free &= !bracket;
+                down -= 1;
+                down_beam = if down_beam == 0 { n - 1 } else { down_beam - 1 };
+            }
+            if up <= hi {
+                if ask(&mut tally, up, up_beam, up == nominal + 1) {
+                    return Evidence::Occupied;
                 }
-                Evidence::Unknown => bracket_free &= !bracket,
+                up += 1;
+                up_beam = if up_beam + 1 == n { 0 } else { up_beam + 1 };
             }
         }
+        let Tally { asked, passed, bracket_free, open, occluded } = tally;
         // Any beam within the angular error that ended at the point says something may have been
         // there. Free needs the beams at the point's own bearing to have passed it, and most of
         // those around it: an edge just beside the bearing leaves it uncertain, while glass that
@@ -168,31 +257,12 @@ impl RangeImage {
             Evidence::Unknown
         }
     }
-
-    fn beam(&self, k: usize, rho: f64, margins: Margins) -> Evidence {
-        let r = self.ranges[k];
-        if r.is_nan() || r <= 0.0 || r <= self.limits.min {
-            return Evidence::Unknown;
-        }
-        if r >= self.limits.max {
-            return if self.no_return_is_free { Evidence::Open } else { Evidence::Unknown };
-        }
-        if r > rho + margins.free {
-            Evidence::Free
-        } else if (r - rho).abs() <= margins.occupied {
-            Evidence::Occupied
-        } else if r < rho {
-            Evidence::Occluded
-        } else {
-            // Beyond the point, but not by enough to be sure the beam passed it.
-            Evidence::Unknown
-        }
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     const LIMITS: RangeLimits = RangeLimits { min: 0.1, max: 30.0 };
 
@@ -272,6 +342,115 @@ mod tests {
         assert_eq!(scan_with(&[(90, 3.12), (91, 3.12)]).evidence_around(&p, m), Evidence::Unknown);
         // No return on the bearing: open, weaker than free.
         assert_eq!(scan_with(&[(90, 10.0)]).evidence_around(&p, m), Evidence::Open);
+    }
+
+    /// The query as it was written before it was made cheaper (every beam of the window in
+    /// index order, each classified at the query, floor and rem_euclid from the library): the
+    /// oracle the query must agree with everywhere.
+    fn reference(ranges: &[f64], pose: Pose2, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool, p: &Point2<f64>, margins: Margins) -> Evidence {
+        let (dx, dy) = (p.x - pose.x, p.y - pose.y);
+        let rho = dx.hypot(dy);
+        let n = ranges.len();
+        if n == 0 || !rho.is_finite() || rho <= limits.min || rho >= limits.max {
+            return Evidence::Unknown;
+        }
+        let bearing = wrap_angle(dy.atan2(dx) - pose.theta);
+        let mut rel = (bearing - start).rem_euclid(std::f64::consts::TAU);
+        let span = step * n as f64;
+        let full_turn = span >= std::f64::consts::TAU - 1e-9;
+        if !full_turn && rel > step * (n - 1) as f64 {
+            return Evidence::Unknown;
+        }
+        if full_turn {
+            rel = rel.min(span);
+        }
+        let half = margins.angle.max(0.0).min(std::f64::consts::PI);
+        let nominal = (rel / step).floor() as i64;
+        let lo = ((rel - half) / step).floor() as i64;
+        let hi = ((rel + half) / step).floor() as i64 + 1;
+        let (mut asked, mut passed, mut bracket_free, mut open, mut occluded) = (0usize, 0usize, true, false, false);
+        for k in lo..=hi {
+            let beam = if full_turn {
+                Some(k.rem_euclid(n as i64) as usize)
+            } else if (0..n as i64).contains(&k) {
+                Some(k as usize)
+            } else if k == n as i64 && rel <= step * (n - 1) as f64 {
+                Some(n - 1)
+            } else {
+                None
+            };
+            let evidence = beam.map_or(Evidence::Unknown, |k| {
+                let r = ranges[k];
+                if r.is_nan() || r <= 0.0 || r <= limits.min {
+                    Evidence::Unknown
+                } else if r >= limits.max {
+                    if no_return_is_free { Evidence::Open } else { Evidence::Unknown }
+                } else if r > rho + margins.free {
+                    Evidence::Free
+                } else if (r - rho).abs() <= margins.occupied {
+                    Evidence::Occupied
+                } else if r < rho {
+                    Evidence::Occluded
+                } else {
+                    Evidence::Unknown
+                }
+            });
+            let bracket = k == nominal || k == nominal + 1;
+            asked += 1;
+            match evidence {
+                Evidence::Occupied => return Evidence::Occupied,
+                Evidence::Free => passed += 1,
+                Evidence::Open => {
+                    passed += 1;
+                    open = true;
+                }
+                Evidence::Occluded => {
+                    occluded = true;
+                    bracket_free &= !bracket;
+                }
+                Evidence::Unknown => bracket_free &= !bracket,
+            }
+        }
+        if bracket_free && 2 * passed >= asked {
+            if open { Evidence::Open } else { Evidence::Free }
+        } else if occluded {
+            Evidence::Occluded
+        } else {
+            Evidence::Unknown
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+        /// Random scans (full turns and partial fields, invalid and missing returns, any
+        /// heading) and points near and far: the query says exactly what the oracle says.
+        #[test]
+        fn the_query_agrees_with_the_plain_one(
+            ranges in prop::collection::vec(prop_oneof![
+                6 => 0.05f64..12.0,
+                1 => Just(f64::NAN),
+                1 => Just(0.0),
+                1 => Just(30.0),
+                1 => Just(f64::INFINITY),
+            ], 1..200),
+            full in any::<bool>(),
+            start in -4.0f64..4.0,
+            pose in (-3.0f64..3.0, -3.0f64..3.0, -20.0f64..20.0),
+            no_return_is_free in any::<bool>(),
+            points in prop::collection::vec((-15.0f64..15.0, -15.0f64..15.0), 1..40),
+            margins in (0.0f64..0.5, 0.0f64..0.5, 0.0f64..0.5),
+        ) {
+            let n = ranges.len();
+            let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
+            let pose = Pose2::new(pose.0, pose.1, pose.2);
+            let limits = RangeLimits { min: 0.1, max: 20.0 };
+            let margins = Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 };
+            let image = RangeImage::new(pose, ranges.clone(), start, step, limits, no_return_is_free);
+            for (x, y) in points {
+                let p = Point2::new(x, y);
+                prop_assert_eq!(image.evidence_around(&p, margins), reference(&ranges, pose, start, step, limits, no_return_is_free, &p, margins));
+            }
+        }
     }
 
     #[test]
