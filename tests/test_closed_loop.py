@@ -61,6 +61,64 @@ def _min_distance(path: np.ndarray, point: tuple[float, float]) -> float:
     return float(np.min(np.hypot(path[:, 0] - point[0], path[:, 1] - point[1])))
 
 
+class _Room:
+    """A 4 m x 4 m room whose east wall has a 1.6 m door (y 1.2-2.8 m) onto unknown space, as
+    the navigator's grid; ``shut`` walls the door up."""
+
+    def __init__(self, shut: bool = False) -> None:
+        self.resolution = 0.05
+        self.origin = (0.0, 0.0)
+        cells = np.full((80, 160), -1, dtype=np.int8)
+        cells[:, :81] = 0
+        cells[0, :81] = cells[-1, :81] = 100
+        cells[:, 0] = 100
+        cells[:, 80] = 100
+        if not shut:
+            cells[24:56, 80] = 0
+        self._cells = cells
+
+    def classify(self) -> np.ndarray:
+        return self._cells
+
+
+def _explore_in_the_room(shut: bool, walker_until: float, seconds: float) -> tuple[Navigator, list[float]]:
+    """Steps an exploring navigator at (1, 2) in :class:`_Room` every 0.1 s, a walker standing in
+    the door (a confirmed track) until ``walker_until``; returns it and the stamps at which it
+    had a goal."""
+    nav = Navigator(NavigationConfig(), mode="explore")
+    nav.set_map(_Room(shut))
+    pose = np.array([1.0, 2.0, 0.0])
+    door = (4.0, 2.0)
+    with_goal = []
+    for k in range(int(round(seconds / 0.1))):
+        now = 0.1 * k
+        if now < walker_until:
+            objects = [_object(*door, track=3)]
+            tracks = {3: {"id": 3, "confirmed": True, "velocity_known": True, "position": door, "velocity": (0.0, 0.0)}}
+        else:
+            objects, tracks = [], {}
+        nav.step(pose, (0.0, 0.0), objects, tracks, now)
+        if nav.goal is not None:
+            with_goal.append(now)
+        if nav.finished:
+            break
+    return nav, with_goal
+
+
+def test_exploration_waits_while_a_walker_shuts_the_only_door_and_ends_when_a_wall_does() -> None:
+    # A walker standing in the door hides the only frontier from the robot for 10 s: the robot
+    # waits (no goal), and exploration is not over; once the walker has gone the frontier is a
+    # goal again. Before, three checks without a reachable frontier (2 s) ended it.
+    nav, with_goal = _explore_in_the_room(shut=False, walker_until=10.0, seconds=12.0)
+    assert not nav.finished
+    assert with_goal and min(with_goal) >= 10.0, with_goal
+    assert nav.goal is not None and nav.goal[0] > 3.5
+    # The same room with the door walled up: nothing is left to explore, and it ends within
+    # finish_checks goal checks.
+    nav, with_goal = _explore_in_the_room(shut=True, walker_until=0.0, seconds=12.0)
+    assert nav.finished and not with_goal
+
+
 def test_an_object_ahead_on_the_path_stops_the_robot_and_a_new_path_keeps_clear() -> None:
     nav = _navigator((4.0, 0.0))
     pose = np.array([-4.0, 0.0, 0.0])

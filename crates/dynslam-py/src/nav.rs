@@ -442,8 +442,9 @@ impl PyNavMap {
     /// The next exploration goal from `robot_xy`, GIL released: a dict with `target` (x, y),
     /// `cell`, `score`, `gain` (m²), `travel_cost` (m), `group`, `groups` and `candidates`;
     /// None when no reachable frontier group of `min_size` cells is left.
-    /// `exclude` lists discs (x, y, radius) whose frontier targets are left out.
-    #[pyo3(signature = (robot_xy, min_size = 5, travel_weight = 1.0, sensor_range = 3.0, exclude = Vec::new()))]
+    /// `exclude` lists discs (x, y, radius) whose frontier targets are left out. `static_only`
+    /// searches the map without its dynamic objects: whether any frontier is left at all.
+    #[pyo3(signature = (robot_xy, min_size = 5, travel_weight = 1.0, sensor_range = 3.0, exclude = Vec::new(), static_only = false))]
     fn next_frontier_goal<'py>(
         &mut self,
         py: Python<'py>,
@@ -452,9 +453,10 @@ impl PyNavMap {
         travel_weight: f64,
         sensor_range: f64,
         exclude: Vec<(f64, f64, f64)>,
+        static_only: bool,
     ) -> PyResult<Option<Bound<'py, PyDict>>> {
         let robot = xy("robot_xy", &robot_xy)?;
-        let config = FrontierConfig { min_size, travel_weight, sensor_range };
+        let config = FrontierConfig { min_size, travel_weight, sensor_range, static_only };
         let exclude: Vec<(Point2<f64>, f64)> = exclude.iter().map(|&(x, y, r)| (Point2::new(x, y), r)).collect();
         let (map, planner) = (&self.map, &mut self.planner);
         let Some(g) =

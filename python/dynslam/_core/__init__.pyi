@@ -378,9 +378,11 @@ class NavMap:
         travel_weight: float = 1.0,
         sensor_range: float = 3.0,
         exclude: list[tuple[float, float, float]] = ...,
+        static_only: bool = False,
     ) -> dict[str, Any] | None:
         """target, cell, score, gain (m²), travel_cost (m), group, groups, candidates; None when
-        done. ``exclude``: discs (x, y, radius) whose frontier targets are left out."""
+        done. ``exclude``: discs (x, y, radius) whose frontier targets are left out;
+        ``static_only``: search without the dynamic objects (is any frontier left at all)."""
     def frontiers(self) -> list[dict[str, Any]]:
         """Per group: cells ((k, 2) float64), size, centroid (x, y), target (x, y)."""
 

@@ -65,8 +65,9 @@ class NavigationConfig:
     sensor_range: float = 4.0
     #: Seconds between checks that the current frontier goal is still a frontier.
     goal_check_period: float = 1.0
-    #: Checks in a row that find no reachable frontier before exploration ends (a person in a
-    #: doorway can hide one for a moment).
+    #: Checks in a row that find no frontier the static map reaches before exploration ends
+    #: (people and vehicles do not count: while they alone hide the frontiers the robot waits;
+    #: this guards against a frontier lost for a moment as the map is rebuilt).
     finish_checks: int = 3
     #: A frontier goal the planner finds no path to is left out for this long (s), with the
     #: frontier targets within this distance (m) of it.

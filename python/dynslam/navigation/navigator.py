@@ -14,7 +14,8 @@ holds the decisions:
 - **The blocked-goal rule**: when an object stands on the goal, drive to the nearest free cell
   around it that can be reached, and back to the goal once it is free.
 - **Active SLAM**: in exploration the goal is the frontier with the best expected new area
-  against travel cost; exploration ends when no reachable frontier is left.
+  against travel cost; exploration ends when no frontier is left that the static map (people
+  and vehicles left out) reaches.
 - **Following**: a holonomic pure-pursuit on the smoothed path, slowing for the goal, then the
   velocity check, which may step aside from a person walking at the robot.
 """
@@ -328,8 +329,12 @@ class Navigator:
             min_size=cfg.frontier_min_size, travel_weight=cfg.frontier_travel_weight, sensor_range=cfg.sensor_range
         )
         found = self._map.next_frontier_goal(list(start), exclude=exclude, **search)
-        if found is None and exclude and self._map.next_frontier_goal(list(start), **search) is not None:
-            # Only goals the planner failed on are left: wait for them to clear, do not finish.
+        if found is None and self._map.next_frontier_goal(list(start), static_only=True, **search) is not None:
+            # Frontiers are left, but none can be reached now: people or vehicles (their
+            # footprints and predicted motion) stand in the way, or only goals the planner failed
+            # on are left. Wait for the way to clear; exploration is over only when the static
+            # map has no reachable frontier (a walker in the only door shuts it for seconds).
+            self._no_frontier = 0
             self.goal = None
             self._path = None
             return None

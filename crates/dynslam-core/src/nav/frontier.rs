@@ -14,6 +14,12 @@
 //! unknown cells within `sensor_range` of the target (or, with `sensor_range = 0`, the group's
 //! area, size × cell²). The best score wins; when no group qualifies, exploration is over.
 //!
+//! With [`FrontierConfig::static_only`] the search ignores the dynamic layer (people and
+//! vehicles and their predicted motion): whether a frontier is left *at all*, as against
+//! reachable now. A walker in the only doorway shuts it for as long as their footprint and
+//! prediction cover it (a person at 0.8 m/s with a 2 s prediction: several seconds); that is
+//! a reason to wait, not the end of exploration.
+//!
 //! Under [`UnknownPolicy::Lethal`](super::config::UnknownPolicy::Lethal) unknown space is
 //! inflated, so every frontier cell lies in lethal space and none is reachable: explore with
 //! `Free` or `Cost`.
@@ -35,11 +41,14 @@ pub struct FrontierConfig {
     /// Radius (m) around a target in which unknown cells count as gain (default 3 m);
     /// 0 counts the group's own area instead.
     pub sensor_range: f64,
+    /// Search the static map only: cells blocked by dynamic objects alone count as open
+    /// (default false; see the [module documentation](self)).
+    pub static_only: bool,
 }
 
 impl Default for FrontierConfig {
     fn default() -> Self {
-        Self { min_size: 5, travel_weight: 1.0, sensor_range: 3.0 }
+        Self { min_size: 5, travel_weight: 1.0, sensor_range: 3.0, static_only: false }
     }
 }
 
@@ -161,25 +170,34 @@ fn nearest(map: &NavMap, cells: &[(usize, usize)], p: Point2<f64>, ok: impl Fn((
         })
 }
 
-/// The map seen through known space only: unknown cells are blocked.
-struct KnownSpace<'a>(&'a NavMap);
+/// The map seen through known space only: unknown cells are blocked, and with `static_only`
+/// the dynamic layer is left out (static lethal cells blocked, static weights).
+struct KnownSpace<'a> {
+    map: &'a NavMap,
+    static_only: bool,
+}
 
 impl GridCosts for KnownSpace<'_> {
     #[inline]
     fn width(&self) -> usize {
-        self.0.width()
+        self.map.width()
     }
     #[inline]
     fn height(&self) -> usize {
-        self.0.height()
+        self.map.height()
     }
     #[inline]
     fn blocked(&self, i: usize) -> bool {
-        self.0.blocked(i) || self.0.classes()[i] == UNKNOWN
+        let lethal = if self.static_only { self.map.static_lethal()[i] != 0 } else { self.map.blocked(i) };
+        lethal || self.map.classes()[i] == UNKNOWN
     }
     #[inline]
     fn weight(&self, i: usize) -> f64 {
-        self.0.weight(i)
+        if self.static_only {
+            self.map.static_weight_of(i)
+        } else {
+            self.map.weight(i)
+        }
     }
 }
 
@@ -234,7 +252,7 @@ pub fn next_frontier_goal_excluding(
     if groups.is_empty() {
         return Ok(None);
     }
-    planner.dijkstra(&KnownSpace(map), start, f64::INFINITY)?;
+    planner.dijkstra(&KnownSpace { map, static_only: config.static_only }, start, f64::INFINITY)?;
     let area = map.resolution() * map.resolution();
     let mut best: Option<FrontierGoal> = None;
     let mut candidates = 0;
@@ -280,7 +298,9 @@ pub fn next_frontier_goal_excluding(
 mod tests {
     use super::*;
     use crate::nav::config::{NavConfig, UnknownPolicy};
+    use crate::nav::dynamic::DynamicFootprint;
     use crate::nav::navmap::tests::map_from;
+    use nalgebra::Vector2;
 
     fn cfg() -> NavConfig {
         NavConfig { robot_radius: 0.0, inflation_radius: 0.0, unknown: UnknownPolicy::Cost(0.5), ..NavConfig::default() }
@@ -303,7 +323,7 @@ mod tests {
         assert!(sizes.contains(&5) && sizes.contains(&4), "{sizes:?}");
         let mut a = AStar::new();
         let robot = Point2::new(0.25, 0.05);
-        let fc = FrontierConfig { min_size: 3, travel_weight: 0.1, sensor_range: 1.0 };
+        let fc = FrontierConfig { min_size: 3, travel_weight: 0.1, sensor_range: 1.0, static_only: false };
         let g = next_frontier_goal(&m, &mut a, robot, &fc).expect("ok").expect("goal");
         assert!(g.target.x > 1.5, "the big unknown area is worth the trip: {g:?}");
         assert_eq!((g.groups, g.candidates), (2, 2));
@@ -337,5 +357,26 @@ mod tests {
         assert!(err.to_string().contains("robot.x"), "{err}");
         let err = next_frontier_goal(&m, &mut a, Point2::new(0.05, 0.05), &FrontierConfig { min_size: 0, ..fc }).expect_err("bad");
         assert!(err.to_string().contains("frontier.min_size"), "{err}");
+    }
+
+    #[test]
+    fn a_walker_in_the_only_door_hides_the_frontier_now_but_not_in_the_static_map() {
+        // A room (left) whose only door (the gap in the wall, column 6) leads to unknown space;
+        // a walker stands in the door.
+        let rows = ["......#...?", "..........?", "......#...?"];
+        let mut m = map_from(&rows, cfg());
+        let mut a = AStar::new();
+        let robot = Point2::new(0.05, 0.15);
+        let fc = FrontierConfig { min_size: 1, ..FrontierConfig::default() };
+        assert!(next_frontier_goal(&m, &mut a, robot, &fc).expect("ok").is_some(), "the door is open");
+        let walker = DynamicFootprint::new(Point2::new(0.65, 0.15), 0.05, Vector2::zeros());
+        assert!(m.set_dynamic_objects(&[walker], 0.0, 0.1).expect("valid") > 0);
+        assert_eq!(next_frontier_goal(&m, &mut a, robot, &fc), Ok(None), "the walker shuts the door");
+        let any = FrontierConfig { static_only: true, ..fc };
+        let g = next_frontier_goal(&m, &mut a, robot, &any).expect("ok").expect("a frontier is left behind the walker");
+        assert_eq!(g.cell.0, 9);
+        // A wall (static) in the door still ends exploration, static_only or not.
+        let shut = map_from(&["......#...?", "......#...?", "......#...?"], cfg());
+        assert_eq!(next_frontier_goal(&shut, &mut a, robot, &any), Ok(None));
     }
 }

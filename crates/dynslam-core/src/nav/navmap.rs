@@ -396,6 +396,12 @@ impl NavMap {
         self.dynamic_cells.clear();
     }
 
+    /// The step weight of cell `i` in the static layer (the map without dynamic objects);
+    /// infinite where that layer is lethal. `i` must be a cell of the map.
+    pub(crate) fn static_weight_of(&self, i: usize) -> f64 {
+        self.static_weight(i) as f64
+    }
+
     fn static_weight(&self, i: usize) -> f32 {
         let c = self.static_cost[i];
         if c.is_finite() {
