@@ -317,11 +317,11 @@ def test_first_blocked_is_the_first_point_off_the_map_or_lethal() -> None:
 def test_the_velocity_check_takes_the_map_and_one_config_with_the_core_defaults() -> None:
     d = _core.AvoidConfig()
     # The values the navigation runs with (NavigationConfig's defaults come from here).
-    assert (d.max_speed, d.max_accel, d.commit_weight, d.margin, d.horizon) == (1.0, 1.0, 0.0, 0.25, 3.0)
+    assert (d.max_speed, d.max_accel, d.commit_weight, d.margin, d.horizon) == (1.0, 1.0, 1.0, 0.25, 3.0)
     from dynslam.navigation import NavigationConfig
 
     n = NavigationConfig()
-    assert (n.evade_speed, n.max_accel, n.avoid_commit_weight, n.avoid_margin) == (1.0, 1.0, 0.0, 0.25)
+    assert (n.evade_speed, n.max_accel, n.avoid_commit_weight, n.avoid_margin) == (1.0, 1.0, 1.0, 0.25)
     assert _core.AvoidConfig(margin=0.4).margin == 0.4 and _core.AvoidConfig(margin=0.4).horizon == 3.0
     with pytest.raises(dynslam.DynslamError, match="horizon"):
         _core.AvoidConfig(horizon=float("nan"))

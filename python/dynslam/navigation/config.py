@@ -90,10 +90,10 @@ class NavigationConfig:
     flow_resolution: float = 0.2
     flow_min_seconds: float = 1.0
     avoid_flow_weight: float = _AVOID.flow_weight
-    #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``).
-    #: 0 where every cycle's command acts at once (the simulator: 1.0 there collided more, 15
-    #: against 12 in 40 explore runs); the live loop, whose radio passes a velocity about every
-    #: half second, sets 1.0 in its ``LiveConfig.autonomy.navigation`` default.
+    #: Weight of changing the step aside from one cycle to the next (see ``choose_velocity``):
+    #: the platform needs |Δv| / ``max_accel`` to carry a step out, so a check that swings
+    #: between near-equal steps every cycle has the robot execute none of them. 0 switches it
+    #: off.
     avoid_commit_weight: float = _AVOID.commit_weight
     #: Whether the velocity check foresees a mover heading for a wall stopping there rather
     #: than walking through it.

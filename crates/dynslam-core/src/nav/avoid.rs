@@ -265,11 +265,16 @@ pub struct AvoidConfig {
     /// [`choose_velocity`]). Default true.
     pub braking: bool,
     /// Weight of the change from the previous cycle's step aside (in units of the top speed,
-    /// squared) in a candidate's cost. Default 0.0, for a robot whose every cycle's command acts
-    /// at once (the simulator: 1.0 there collided more, 15 against 12 in 40 explore runs). A robot
-    /// whose radio passes a velocity about every half second wants 1.0, as much as deviating
-    /// from the wanted velocity, so that it commits to a side instead of swinging across the
-    /// walker's way.
+    /// squared) in a candidate's cost. Default 1.0, as much as deviating from the wanted
+    /// velocity: a platform under `max_accel` needs |Δv| / `max_accel` seconds to carry out a
+    /// step aside (up to 2 s for a reversal), so a check that re-chooses every cycle among
+    /// near-equal steps, as the predictions jitter, has the robot execute their average, which
+    /// no roll-out judged: in the closed loop (seeds 7094 and 7015) eight directions in a second
+    /// kept the robot braking at half its rate towards the walker, 0.3 m further. A robot whose
+    /// radio passes a velocity about every half second needs it all the more. (It was 0.0 in
+    /// the simulator, taken for a platform whose every command acts at once, which its
+    /// acceleration limit is not; 0.0 measured 12 against 15 collisions in 40 oblivious explore
+    /// runs then, within the noise of such counts.)
     pub commit_weight: f64,
     /// Whether a straight-on prediction stops where it would walk from free space into a
     /// lethal cell (see `stop_at_walls`). Default true.
@@ -291,7 +296,7 @@ impl Default for AvoidConfig {
             flow_weight: 1.0,
             flow_max_turn: 3.0,
             braking: true,
-            commit_weight: 0.0,
+            commit_weight: 1.0,
             stop_at_walls: true,
         }
     }
@@ -688,6 +693,52 @@ mod tests {
         assert!(choice.clearance > 0.15, "{choice:?}");
         // It steps sideways, not backwards along the walker's line.
         assert!(choice.velocity.y.abs() > 0.2, "{choice:?}");
+    }
+
+    /// Drives the robot under the acceleration limit, 0.1 s a cycle, as the closed loop does,
+    /// against a walker coming head-on at 1.2 m/s whose tracked sideways velocity jitters by
+    /// `jitter` m/s from cycle to cycle; returns the sides (sign of y) of the steps aside
+    /// chosen, in order, and the smallest true gap between footprints.
+    fn head_on_with_jitter(config: &AvoidConfig, jitter: f64) -> (Vec<f64>, f64) {
+        let dt = 0.1;
+        let (mut p, mut v) = (Point2::origin(), Vector2::new(0.5, 0.0));
+        let mut w = Point2::new(4.0, 0.0);
+        let wv = Vector2::new(-1.2, 0.0);
+        let mut previous = None;
+        let (mut sides, mut gap) = (Vec::new(), f64::INFINITY);
+        for k in 0..40 {
+            let seen = walker(w.x, w.y, wv.x, if k % 2 == 0 { jitter } else { -jitter });
+            let choice =
+                choose_velocity(p, v, Vector2::new(0.5, 0.0), previous, &[seen], None, None, config).expect("ok");
+            previous = choice.evasive.then_some(choice.velocity);
+            if choice.evasive && choice.velocity.y.abs() > 0.1 {
+                sides.push(choice.velocity.y.signum());
+            }
+            v += clamp_norm(choice.velocity - v, config.max_accel * dt);
+            p += v * dt;
+            w += wv * dt;
+            gap = gap.min((p - w).norm() - 0.25 - config.robot_radius);
+        }
+        (sides, gap)
+    }
+
+    #[test]
+    fn keeps_to_the_side_it_stepped_to_while_the_prediction_jitters() {
+        // Either side will do; a tracker's velocity jitters by a few cm/s from scan to scan. A
+        // check that re-chooses the side every cycle has the robot, which needs a second to
+        // change its velocity by 1 m/s, execute the average of both: straight on.
+        let reversals = |sides: &[f64]| sides.windows(2).filter(|s| s[0] != s[1]).count();
+        let defaults = AvoidConfig::default();
+        for jitter in [0.0, 0.05, 0.1] {
+            let (sides, gap) = head_on_with_jitter(&defaults, jitter);
+            assert!(!sides.is_empty(), "it steps aside");
+            assert_eq!(reversals(&sides), 0, "jitter {jitter}: {sides:?}");
+            assert!(gap > 0.25, "jitter {jitter}: gap {gap}");
+        }
+        // Without the commitment the same jitter swings it from side to side.
+        let swinging = AvoidConfig { commit_weight: 0.0, ..defaults };
+        let (sides, _) = head_on_with_jitter(&swinging, 0.1);
+        assert!(reversals(&sides) >= 2, "{sides:?}");
     }
 
     #[test]
