@@ -1287,8 +1287,27 @@ mod tests {
     /// walker 2 m off crossing bearings 5..90 deg at 0.35 m/s. Returns the objects, pooled.
     fn appearing_surface_and_walker(lag: f64) -> Vec<DynamicObject> {
         let angles: Vec<f64> = (0..=180).map(|i| (i as f64 - 90.0).to_radians()).collect();
-        let mut d = Detector::new(DetectorConfig { lag, ..DetectorConfig::default() }).expect("config");
+        let config = DetectorConfig { lag, ..DetectorConfig::default() };
+        let surface = |i: usize, stamp: f64| (stamp >= 1.5).then(|| 1.5 / angles[i].cos());
+        let (per_scan, rest) = walker_beside_surface(config, surface);
         let mut objects = Vec::new();
+        for (stamp, found) in per_scan {
+            assert!(found.iter().all(|o| o.stamp <= stamp - lag + 1e-9), "objects come {lag} s after their scan");
+            objects.extend(found);
+        }
+        assert!(rest.iter().all(|o| o.stamp > 7.9 - lag - 1e-9), "finish gives only the undecided scans");
+        objects.extend(rest);
+        objects
+    }
+
+    /// The scenes of the lag's tests: a stationary half-turn scan (181 beams, walls 4 m round)
+    /// every 0.1 s for 8 s, a walker 2 m off crossing bearings 5..90° at 0.35 m/s, and beams
+    /// 40..=60 returning from `surface(beam, stamp)` where it gives a range. Each scan's stamp
+    /// with the objects its update gave, and those of `finish`.
+    fn walker_beside_surface(config: DetectorConfig, surface: impl Fn(usize, f64) -> Option<f64>) -> (Vec<(f64, Vec<DynamicObject>)>, Vec<DynamicObject>) {
+        let angles: Vec<f64> = (0..=180).map(|i| (i as f64 - 90.0).to_radians()).collect();
+        let mut d = Detector::new(config).expect("config");
+        let mut per_scan = Vec::new();
         for k in 0..80usize {
             let stamp = 0.1 * k as f64;
             let walker = 95 + k as i64;
@@ -1296,22 +1315,17 @@ mod tests {
                 .map(|i| {
                     if (i - walker).abs() <= 5 {
                         2.0 + 0.002 * ((i - walker) * (i - walker)) as f64
-                    } else if (40..=60).contains(&i) && stamp >= 1.5 {
-                        1.5 / angles[i as usize].cos()
+                    } else if (40..=60).contains(&i) {
+                        surface(i as usize, stamp).unwrap_or(4.0)
                     } else {
                         4.0
                     }
                 })
                 .collect();
             let input = ScanInput { index: k, stamp, ranges: &ranges, angles: &angles, limits: LIMITS };
-            let found = d.update(&input, Pose2::default()).expect("valid");
-            assert!(found.iter().all(|o| o.stamp <= stamp - lag + 1e-9), "objects come {lag} s after their scan");
-            objects.extend(found);
+            per_scan.push((stamp, d.update(&input, Pose2::default()).expect("valid")));
         }
-        let rest = d.finish().expect("finish");
-        assert!(rest.iter().all(|o| o.stamp > 7.9 - lag - 1e-9), "finish gives only the undecided scans");
-        objects.extend(rest);
-        objects
+        (per_scan, d.finish().expect("finish"))
     }
 
     #[test]
@@ -1342,28 +1356,9 @@ mod tests {
     /// short of where it was first seen (the near face of a body seen first by its far edge); a
     /// walker 2 m off crosses bearings 5..90° at 0.35 m/s. Lag 3 s; the objects, pooled.
     fn surface_with_near_face(depth: f64) -> Vec<DynamicObject> {
-        let angles: Vec<f64> = (0..=180).map(|i| (i as f64 - 90.0).to_radians()).collect();
-        let mut d = Detector::new(DetectorConfig::default()).expect("config");
-        let mut objects = Vec::new();
-        for k in 0..80usize {
-            let stamp = 0.1 * k as f64;
-            let walker = 95 + k as i64;
-            let ranges: Vec<f64> = (0..=180i64)
-                .map(|i| {
-                    if (i - walker).abs() <= 5 {
-                        2.0 + 0.002 * ((i - walker) * (i - walker)) as f64
-                    } else if (40..=60).contains(&i) && stamp >= 1.5 {
-                        1.8 - if stamp >= 1.7 { depth } else { 0.0 }
-                    } else {
-                        4.0
-                    }
-                })
-                .collect();
-            let input = ScanInput { index: k, stamp, ranges: &ranges, angles: &angles, limits: LIMITS };
-            objects.extend(d.update(&input, Pose2::default()).expect("valid"));
-        }
-        objects.extend(d.finish().expect("finish"));
-        objects
+        let surface = |_: usize, stamp: f64| (stamp >= 1.5).then(|| 1.8 - if stamp >= 1.7 { depth } else { 0.0 });
+        let (per_scan, rest) = walker_beside_surface(DetectorConfig::default(), surface);
+        per_scan.into_iter().flat_map(|(_, found)| found).chain(rest).collect()
     }
 
     #[test]
