@@ -70,8 +70,10 @@ def test_defaults_come_from_the_core_and_bad_options_are_named() -> None:
         Slam(bogus=1)
     with pytest.raises(DynslamError, match="keyframe_distance"):
         Slam(keyframe_distance=-1.0)
-    with pytest.raises(DynslamError, match="SLAM config"):
+    with pytest.raises(DynslamError, match="SLAM config: sigma = nan"):
         Slam(sigma=float("nan"))
+    with pytest.raises(DynslamError, match="laser_offset"):
+        Slam(laser_offset=[0.0, float("inf"), 0.0])
 
 
 @pytest.mark.parametrize(

@@ -61,6 +61,11 @@ class Slam:
     ) -> None:
         merged = dict(config or {})
         merged.update(options)
+        # JSON has no NaN or infinity: name the field rather than let the encoder's message stand.
+        for name, value in merged.items():
+            numbers = value if isinstance(value, (list, tuple)) else [value]
+            if any(isinstance(v, float) and not math.isfinite(v) for v in numbers):
+                raise DynslamError(f"{source}: {name} = {value!r}: expected finite numbers")
         try:
             text = json.dumps(merged, allow_nan=False)
         except (TypeError, ValueError) as e:
