@@ -312,32 +312,6 @@ def test_the_step_aside_the_robot_executes_is_an_argument_the_navigator_keeps_no
     assert step_aside(0.0, (0.0, -0.8)) == left  # no commitment asked for
 
 
-def test_a_track_turning_gets_its_turn_rate_less_the_heading_noise_and_one_settling_none() -> None:
-    """The navigator measures each track's heading change over ``turn_window``; the velocity
-    check widens a turning mover's footprint by it."""
-    cfg = NavigationConfig()
-
-    def turn_rates(omega: float, speed: float = 1.2, known: bool = True) -> list[float]:
-        nav = Navigator(cfg, mode="goal", goal=(4.0, 0.0))
-        rates = []
-        for k in range(8):
-            now = 0.1 * k
-            heading = omega * now
-            state = {"id": 7, "confirmed": True, "velocity_known": known, "position": (0.0, 2.0),
-                     "velocity": (speed * math.cos(heading), speed * math.sin(heading))}
-            (obstacle,) = nav._obstacles([_object(0.0, 2.0, track=7)], {7: state}, (0.0, 0.0), now)
-            rates.append(obstacle.turn_rate)
-        return rates
-
-    turning = turn_rates(2.0)
-    assert turning[0] == 0.0  # one heading is no turn
-    assert turning[-1] == pytest.approx(2.0 - cfg.turn_noise)
-    assert turn_rates(-2.0)[-1] == pytest.approx(-(2.0 - cfg.turn_noise))
-    assert turn_rates(0.3) == [0.0] * 8  # within the heading's noise: straight
-    assert turn_rates(2.0, speed=0.3) == [0.0] * 8  # too slow to have a heading
-    assert turn_rates(2.0, known=False) == [0.0] * 8  # a new track's velocity settling
-
-
 def test_the_cycle_records_each_step_and_estimates_the_velocity_from_its_poses() -> None:
     from dynslam.autonomy import Cycle
     from dynslam.perception.detection import DetectorConfig

@@ -157,8 +157,8 @@ impl PyAvoidConfig {
 
 /// Picks a safe velocity near `wanted` (see dynslam_core::nav::avoid). `nav_map`'s static
 /// lethal cells (its walls, not its dynamic objects) are where the robot's centre must not go;
-/// None for none. `movers` is an (M, 6) or (M, 7) array of x, y, vx, vy, radius, half_length (a
-/// capsule along the velocity) and turn rate (rad/s, 0 when left out); `previous` the step aside the robot executes. Returns (vx, vy,
+/// None for none. `movers` is an (M, 6) array of x, y, vx, vy, radius, half_length (a capsule
+/// along the velocity); `previous` the step aside the robot executes. Returns (vx, vy,
 /// clearance, evasive).
 #[pyfunction]
 #[pyo3(signature = (nav_map, position, current, wanted, movers, previous = None, flow = None, config = None))]
@@ -175,10 +175,9 @@ fn choose_velocity(
     config: Option<PyRef<'_, PyAvoidConfig>>,
 ) -> PyResult<(f64, f64, f64, bool)> {
     let shape = movers.shape();
-    // The seventh column, the turn rate, may be left out: 0, going straight.
-    if !(shape[1] == 6 || shape[1] == 7) {
+    if shape[1] != 6 {
         return Err(DynslamError::new_err(format!(
-            "movers: expected shape (M, 6) or (M, 7), got ({}, {})",
+            "movers: expected shape (M, 6), got ({}, {})",
             shape[0], shape[1]
         )));
     }
@@ -191,7 +190,6 @@ fn choose_velocity(
             velocity: Vector2::new(r[2], r[3]),
             radius: r[4],
             half_length: r[5],
-            turn_rate: r.get(6).copied().unwrap_or(0.0),
         })
         .collect();
     let config = config.map_or_else(AvoidConfig::default, |c| c.inner);

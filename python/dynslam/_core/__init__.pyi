@@ -484,5 +484,5 @@ def choose_velocity(
     flow: FlowMap | None = None,
     config: AvoidConfig | None = None,
 ) -> tuple[float, float, float, bool]:
-    """A safe velocity near ``wanted`` against movers (M, 6 or 7: x, y, vx, vy, radius,
-    half_length and turn rate in rad/s, 0 when left out) and the static lethal cells of ``nav_map``; returns (vx, vy, clearance, evasive)."""
+    """A safe velocity near ``wanted`` against movers (M, 6: x, y, vx, vy, radius, half_length)
+    and the static lethal cells of ``nav_map``; returns (vx, vy, clearance, evasive)."""

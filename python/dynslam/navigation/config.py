@@ -100,14 +100,6 @@ class NavigationConfig:
     avoid_stop_at_walls: bool = _AVOID.stop_at_walls
     #: Extra berth (m per m/s of a mover's speed) the velocity check adds to its footprint.
     speed_berth: float = 0.1
-    #: A tracked mover's turn rate is its heading change over the last ``turn_window`` s, less
-    #: ``turn_noise`` rad/s (what a track's filtered heading wanders by going straight), taken
-    #: at ``turn_speed`` m/s or more only (slower, the heading is noise). The velocity check
-    #: widens a turning mover's footprint by the arc's sideways offset: a walker in a U-turn
-    #: may keep turning or straighten out on any heading of it.
-    turn_window: float = 0.3
-    turn_noise: float = 0.5
-    turn_speed: float = 0.5
     #: Extra berth (m per m/s of a mover's speed) its footprint gets in the navigation map: a
     #: cart at 1.8 m/s is kept 0.54 m further off than a standing person.
     plan_speed_berth: float = 0.3

@@ -64,8 +64,6 @@ class _Obstacle:
     half_length: float = 0.0
     #: Whether the velocity is a confirmed track's (not assumed for an object just seen).
     tracked: bool = False
-    #: How fast its heading turns (rad/s, beyond the heading's noise; 0 going straight).
-    turn_rate: float = 0.0
 
 
 class Navigator:
@@ -100,8 +98,6 @@ class Navigator:
         self._frontier_cells: np.ndarray | None = None
         # Largest half extents (along, across its velocity) each live track has shown.
         self._extent: dict[int, tuple[float, float]] = {}
-        # Recent (stamp, heading) of each live track moving fast enough to have one.
-        self._headings: dict[int, list[tuple[float, float]]] = {}
         # Frontier goals the planner found no path to, left out until the stamp given.
         self._excluded: list[tuple[float, float, float]] = []
         #: Where and which way tracked objects have been seen moving (see ``flow_resolution``).
@@ -172,7 +168,7 @@ class Navigator:
         current = (float(velocity[0]), float(velocity[1]))
         if self._map is None or self.finished:
             return NavStep((0.0, 0.0), self._path, None, False, False)
-        obstacles = self._obstacles(objects, tracks, here, now)
+        obstacles = self._obstacles(objects, tracks, here)
         self._record_flow(obstacles, now)
         # Plans keep a berth from fast movers' predicted lanes that grows with their speed.
         self._map.set_dynamic_objects(
@@ -223,32 +219,8 @@ class Navigator:
 
     # --- pieces ----------------------------------------------------------------------------
 
-    def _turn_rate(self, track: int, state: Mapping[str, Any], now: float) -> float:
-        """The track's heading change per second over the last ``turn_window`` s, less the
-        heading's noise (``turn_noise``); 0 below ``turn_speed``, where the heading is noise, and
-        until the tracker knows the velocity: a new track's settling is no turn."""
-        cfg = self.config
-        vx, vy = state["velocity"]
-        if math.hypot(vx, vy) < cfg.turn_speed or not state.get("velocity_known", True):
-            self._headings.pop(track, None)
-            return 0.0
-        history = self._headings.setdefault(track, [])
-        if not history or now > history[-1][0]:
-            history.append((now, math.atan2(vy, vx)))
-        while len(history) > 2 and now - history[1][0] >= cfg.turn_window:
-            history.pop(0)
-        (then, first), (_, last) = history[0], history[-1]
-        if now - then < max(0.5 * cfg.turn_window, 1e-3):
-            return 0.0
-        turned = math.remainder(last - first, math.tau) / (now - then)
-        return math.copysign(max(abs(turned) - cfg.turn_noise, 0.0), turned)
-
     def _obstacles(
-        self,
-        objects: Sequence[DynamicObject],
-        tracks: Mapping[int, Mapping[str, Any]],
-        here: tuple[float, float],
-        now: float,
+        self, objects: Sequence[DynamicObject], tracks: Mapping[int, Mapping[str, Any]], here: tuple[float, float]
     ) -> list[_Obstacle]:
         """Objects seen now (moving at their track's velocity once the track is confirmed) and
         confirmed tracks not seen now (coasting at their prediction until the tracker drops
@@ -264,10 +236,8 @@ class Navigator:
             cx, cy = o.center
             track = tracks.get(o.track) if o.track is not None else None
             half_length = 0.0
-            turn_rate = 0.0
             if o.track is not None and track is not None and track.get("confirmed"):
                 vx, vy = track["velocity"]
-                turn_rate = self._turn_rate(o.track, track, now)
                 speed = math.hypot(vx, vy)
                 if speed > 0.3:
                     # Extents along and across the way it moves, the largest the track has
@@ -296,7 +266,7 @@ class Navigator:
             if o.track is not None:
                 seen.add(o.track)
             confirmed = track is not None and bool(track.get("confirmed"))
-            out.append(_Obstacle(cx, cy, radius, vx, vy, half_length, tracked=confirmed, turn_rate=turn_rate))
+            out.append(_Obstacle(cx, cy, radius, vx, vy, half_length, tracked=confirmed))
         for tid, t in tracks.items():
             if tid in seen or not t.get("confirmed"):
                 continue
@@ -304,11 +274,9 @@ class Navigator:
             along, across = self._extent.get(tid, (0.0, 0.0))
             radius = min(max(across, cfg.min_object_radius + 0.1), cfg.max_object_radius)
             half_length = min(max(along - radius, 0.0), cfg.max_object_radius)
-            turn_rate = self._turn_rate(tid, t, now)
-            out.append(_Obstacle(t["position"][0], t["position"][1], radius, vx, vy, half_length, tracked=True, turn_rate=turn_rate))
+            out.append(_Obstacle(t["position"][0], t["position"][1], radius, vx, vy, half_length, tracked=True))
         live = set(tracks)
         self._extent = {k: v for k, v in self._extent.items() if k in live}
-        self._headings = {k: v for k, v in self._headings.items() if k in live}
         return out
 
     def _record_flow(self, obstacles: list[_Obstacle], now: float) -> None:
@@ -466,11 +434,11 @@ class Navigator:
         # closes 0.5 m in a quarter of a second.
         movers = np.array(
             [
-                [o.x, o.y, o.vx, o.vy, o.radius + cfg.speed_berth * math.hypot(o.vx, o.vy), o.half_length, o.turn_rate]
+                [o.x, o.y, o.vx, o.vy, o.radius + cfg.speed_berth * math.hypot(o.vx, o.vy), o.half_length]
                 for o in obstacles
             ],
             dtype=np.float64,
-        ).reshape(-1, 7)
+        ).reshape(-1, 6)
         # The flow map is read only where its weight is above 0 (the core skips it otherwise).
         vx, vy, _clearance, evasive = _core.choose_velocity(
             self._map, here, current, wanted, movers, executing, self.flow, self._avoid

@@ -42,10 +42,6 @@ pub struct MovingObstacle {
     pub radius: f64,
     /// Half the length of its axis along the velocity (m).
     pub half_length: f64,
-    /// How fast its heading has been turning (rad/s, either sign; 0 when going straight or
-    /// unknown). A mover that is turning may keep turning or straighten out; either way its
-    /// straight-on prediction errs sideways by the arc's offset, so its footprint grows by that.
-    pub turn_rate: f64,
 }
 
 /// Most steps a roll-out may have: a step of a microsecond would make a check take hours.
@@ -55,18 +51,6 @@ const MAX_STEPS: f64 = 10_000.0;
 const HEADING_SPEED: f64 = 0.2;
 
 impl MovingObstacle {
-    /// How far (m) the mover can be off its straight-on prediction `t` seconds ahead for its
-    /// turning: the sideways offset of the arc it turns on, `R (1 - cos ωt)` with `R = v / ω`,
-    /// which stops growing once it has turned round (ωt = π) at the circle's diameter.
-    fn turn_offset(&self, t: f64) -> f64 {
-        let omega = self.turn_rate.abs();
-        let speed = self.velocity.norm();
-        if omega < 1e-6 || speed < HEADING_SPEED {
-            return 0.0;
-        }
-        speed / omega * (1.0 - (omega * t).min(std::f64::consts::PI).cos())
-    }
-
     /// Where the footprint is `t` seconds ahead, straight on at its velocity.
     fn predicted(&self, t: f64) -> Placement {
         let speed = self.velocity.norm();
@@ -427,7 +411,6 @@ pub fn choose_velocity(
             ("vy", m.velocity.y),
             ("radius", m.radius),
             ("half_length", m.half_length),
-            ("turn_rate", m.turn_rate),
         ] {
             finite(&format!("movers[{i}].{name}"), v)?;
         }
@@ -613,7 +596,7 @@ fn rollout(
         let growth = GROWTH_PER_S * t;
         let mut penalty = 0.0_f64;
         for (m, hypotheses) in movers.iter().zip(&forecast.placements) {
-            let grown = m.radius + growth + m.turn_offset(t);
+            let grown = m.radius + growth;
             let mut worst = 0.0_f64;
             for (h, (weight, placements)) in hypotheses.iter().enumerate() {
                 let gap =
@@ -677,7 +660,6 @@ mod tests {
             velocity: Vector2::new(vx, vy),
             radius: 0.25,
             half_length: 0.0,
-            turn_rate: 0.0,
         }
     }
 
@@ -816,37 +798,6 @@ mod tests {
     }
 
     #[test]
-    fn a_turning_mover_may_be_off_its_straight_line_by_its_arc() {
-        let mut w = walker(0.0, 0.0, 1.2, 0.0);
-        assert_eq!(w.turn_offset(2.0), 0.0);
-        // At 2 rad/s on a 0.6 m radius: 0.6 (1 - cos 1) after 0.5 s, the diameter once round.
-        w.turn_rate = -2.0;
-        assert!((w.turn_offset(0.5) - 0.6 * (1.0 - 1f64.cos())).abs() < 1e-12);
-        assert!((w.turn_offset(1.0) - 0.6 * (1.0 - 2f64.cos())).abs() < 1e-12);
-        assert!((w.turn_offset(3.0) - 1.2).abs() < 1e-12);
-        // Standing, it has no heading to turn.
-        let still = MovingObstacle { velocity: Vector2::zeros(), ..w };
-        assert_eq!(still.turn_offset(1.0), 0.0);
-    }
-
-    #[test]
-    fn a_walker_passing_by_while_turning_gets_a_wider_berth() {
-        let c = AvoidConfig::default();
-        // Passing 1.2 m beside the standing robot: clear going straight.
-        let straight = walker(-1.5, 1.2, 1.2, 0.0);
-        let choice = standing(Point2::origin(), &[straight], None, None, &c).expect("ok");
-        assert!(!choice.evasive, "{choice:?}");
-        // The same walker in the middle of a turn may come round at the robot: it steps away.
-        let turning = MovingObstacle { turn_rate: 2.0, ..straight };
-        let choice = standing(Point2::origin(), &[turning], None, None, &c).expect("ok");
-        assert!(choice.evasive, "{choice:?}");
-        assert!(choice.velocity.y < 0.0, "{choice:?}");
-        let bad = MovingObstacle { turn_rate: f64::NAN, ..straight };
-        let err = standing(Point2::origin(), &[bad], None, None, &c).unwrap_err();
-        assert!(err.to_string().contains("movers[0].turn_rate"), "{err}");
-    }
-
-    #[test]
     fn a_cart_is_a_capsule_along_its_way_not_a_wide_disc() {
         // A cart 1.2 m long, 0.7 m wide, driving along x at 2 m/s, 0.9 m beside the robot's lane.
         let cart = MovingObstacle {
@@ -854,7 +805,6 @@ mod tests {
             velocity: Vector2::new(2.0, 0.0),
             radius: 0.35,
             half_length: 0.25,
-            turn_rate: 0.0,
         };
         // Beside its axis the gap is 0.9 - 0.35; ahead of it, the length counts.
         let now = cart.predicted(0.0);
@@ -921,7 +871,6 @@ mod tests {
             velocity: Vector2::zeros(),
             radius: 0.2,
             half_length: 0.0,
-            turn_rate: 0.0,
         }];
         let err = standing(Point2::origin(), &movers, None, None, &c)
         .unwrap_err();
