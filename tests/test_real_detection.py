@@ -33,25 +33,18 @@ def _bench():
     return module
 
 
+# Objects on static structure per 100 scans and recall, with the log's poses: before the
+# noise-aware free-space test 201 and 0.73; at 52a7bfa 18.6 and 0.77; with the 3 s lag 1.7 and
+# 0.76; with blind beams and the near face holding a place 0.7 and 0.76. With SLAM's poses: 3.7
+# (recall 0.75) before the blocked sectors' beams were taken for blind and the near face of what
+# stays held its place; 1.7 (recall 0.75) after.
 @needs_data
-def test_moving_robot_bag_few_objects_on_structure_and_people_found(tmp_path):
-    row = _bench().run_detection(MOVING.name, "log", [], tmp_path, [])
+@pytest.mark.parametrize(("poses", "most_static_per_100", "least_recall"), [("log", 1.2, 0.74), ("slam", 2.0, 0.73)])
+def test_moving_robot_bag_few_objects_on_structure_and_people_found(tmp_path, poses, most_static_per_100, least_recall):
+    row = _bench().run_detection(MOVING.name, poses, [], tmp_path, [])
     assert row.scans == 873
-    # Before the noise-aware free-space test: 201 per 100 scans on static structure, recall 0.73;
-    # at 52a7bfa 18.6 and 0.77; with the 3 s lag 1.7 and 0.76; with blind beams and the near
-    # face holding a place 0.7 and 0.76.
-    assert 100 * row.static / row.scans <= 1.2, row
-    assert row.recall is not None and row.recall >= 0.74, row
-
-
-@needs_data
-def test_moving_robot_bag_with_slam_poses_few_objects_on_structure(tmp_path):
-    row = _bench().run_detection(MOVING.name, "slam", [], tmp_path, [])
-    assert row.scans == 873
-    # 3.7 per 100 scans on structure (recall 0.75) before the blocked sectors' beams were taken
-    # for blind and the near face of what stays held its place; 1.7 (recall 0.75) after.
-    assert 100 * row.static / row.scans <= 2.0, row
-    assert row.recall is not None and row.recall >= 0.73, row
+    assert 100 * row.static / row.scans <= most_static_per_100, row
+    assert row.recall is not None and row.recall >= least_recall, row
 
 
 @needs_data

@@ -33,7 +33,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-__all__ = ["Config", "check_config", "read_config", "read_text"]
+__all__ = ["Config", "check_config", "check_values", "read_config", "read_text"]
 
 C = TypeVar("C", bound="Config")
 
@@ -195,6 +195,17 @@ def check_config(data: Mapping[str, Any], cls: type, source: str, prefix: str = 
         problem = _problem_for(value, default, hints.get(field.name))
         if problem is not None:
             raise DynslamError(f"{source}: {key} = {_shown(value)}: {problem}")
+
+
+def check_values(data: Mapping[str, Any], defaults: Mapping[str, Any], source: str) -> None:
+    """As :func:`check_config` for a configuration given as a mapping of defaults (the core's
+    SLAM parameters): each value of ``data`` must suit its key's default. Keys without a
+    default are left for the consumer to report."""
+    for key, value in data.items():
+        if key in defaults:
+            problem = _problem(value, defaults[key])
+            if problem is not None:
+                raise DynslamError(f"{source}: {key} = {_shown(value)}: {problem}")
 
 
 def _problem_for(value: object, default: object, hint: Any) -> str | None:

@@ -30,6 +30,7 @@ import numpy as np
 
 from dynslam import _core
 from dynslam.errors import DynslamError
+from dynslam.io.config import check_values
 from dynslam.io.datasets import Scan
 
 __all__ = ["Slam", "default_config", "run_slam"]
@@ -62,10 +63,7 @@ class Slam:
         merged = dict(config or {})
         merged.update(options)
         # JSON has no NaN or infinity: name the field rather than let the encoder's message stand.
-        for name, value in merged.items():
-            numbers = value if isinstance(value, (list, tuple)) else [value]
-            if any(isinstance(v, float) and not math.isfinite(v) for v in numbers):
-                raise DynslamError(f"{source}: {name} = {value!r}: expected finite numbers")
+        check_values(merged, default_config(), source)
         try:
             text = json.dumps(merged, allow_nan=False)
         except (TypeError, ValueError) as e:
