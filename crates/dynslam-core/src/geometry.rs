@@ -72,6 +72,47 @@ pub fn rem_euclid_tau(a: f64) -> f64 {
     }
 }
 
+/// Largest error (rad) of [`bearing`] against `y.atan2(x)`.
+pub const BEARING_ERROR: f64 = 2e-8;
+
+/// `y.atan2(x)` within [`BEARING_ERROR`] for finite `x`, `y` not both zero (0 for the origin,
+/// NaN for non-finite input), at a fraction of libm's cost: the free-space test takes one
+/// bearing per point and scan asked, and beams lie milliradians apart, so the last digits of
+/// the library's answer decide nothing. The polynomial is Abramowitz & Stegun 4.4.49
+/// (|error| <= 2e-8 on [0, 1]), on the octant the arguments are folded into.
+pub fn bearing(x: f64, y: f64) -> f64 {
+    const C: [f64; 8] = [
+        -0.333_331_452_8,
+        0.199_935_508_5,
+        -0.142_088_994_4,
+        0.106_562_639_3,
+        -0.075_289_640_0,
+        0.042_909_613_8,
+        -0.016_165_736_7,
+        0.002_866_225_7,
+    ];
+    let (ax, ay) = (x.abs(), y.abs());
+    let (small, large) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    if large == 0.0 {
+        return 0.0;
+    }
+    let t = small / large;
+    let t2 = t * t;
+    let poly = C.iter().rev().fold(0.0, |acc, &c| acc * t2 + c);
+    let mut a = t + t * t2 * poly;
+    if ay > ax {
+        a = std::f64::consts::FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = std::f64::consts::PI - a;
+    }
+    if y.is_sign_negative() {
+        -a
+    } else {
+        a
+    }
+}
+
 /// `v.floor() as i64`, bit for bit for every `v` (saturating, NaN to 0), without the call to
 /// `floor` that baseline x86-64 (no SSE4.1) makes of it.
 pub fn floor_to_i64(v: f64) -> i64 {
@@ -206,6 +247,28 @@ mod tests {
     use super::*;
 
     const LIMITS: RangeLimits = RangeLimits { min: 0.0, max: 10.0 };
+
+    proptest::proptest! {
+        /// Any direction at any scale (from micrometres to kilometres): within the bound of
+        /// libm's atan2.
+        #[test]
+        fn bearing_agrees_with_atan2(angle in -4.0f64..4.0, exponent in -6.0f64..4.0, squash in 0.0f64..1.0) {
+            let r = 10f64.powf(exponent);
+            // Directions near the axes and the diagonals too, where the octants meet.
+            let a = if squash < 0.1 { (angle / std::f64::consts::FRAC_PI_4).round() * std::f64::consts::FRAC_PI_4 + (squash - 0.05) * 1e-9 } else { angle };
+            let (x, y) = (r * a.cos(), r * a.sin());
+            proptest::prop_assert!(wrap_angle(bearing(x, y) - y.atan2(x)).abs() <= BEARING_ERROR, "({x}, {y}): {} vs {}", bearing(x, y), y.atan2(x));
+        }
+    }
+
+    #[test]
+    fn bearing_on_the_axes_and_at_the_origin() {
+        for (x, y) in [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (-1.0, -0.0), (1.0, -0.0), (2.0, 2.0), (-3.0, -3.0)] {
+            assert!((bearing(x, y) - f64::atan2(y, x)).abs() <= BEARING_ERROR, "({x}, {y})");
+        }
+        assert_eq!(bearing(0.0, 0.0), 0.0);
+        assert!(bearing(f64::NAN, 1.0).is_nan());
+    }
 
     #[test]
     fn transform_matches_equation_one() {

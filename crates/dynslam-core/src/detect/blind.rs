@@ -62,7 +62,13 @@ impl BlindBeams {
     /// nor since. False for a scan of another size than those observed: nothing is known of
     /// its beams.
     pub fn is_blind(&self, k: usize, beams: usize) -> bool {
-        self.watched_enough() && beams == self.returned.len() && self.returned.get(k).is_some_and(|seen| !seen)
+        self.returned(beams).is_some_and(|seen| seen.get(k) == Some(&false))
+    }
+
+    /// Per beam of a scan of `beams` beams, whether it has returned, when some of them are
+    /// blind; None when none is (the common case, asked once per query rather than per beam).
+    pub fn returned(&self, beams: usize) -> Option<&[bool]> {
+        (self.count() > 0 && beams == self.returned.len()).then_some(self.returned.as_slice())
     }
 
     /// How many beams are blind now (of the scans of the size last observed).

@@ -6,7 +6,7 @@
 use nalgebra::Point2;
 
 use crate::detect::blind::BlindBeams;
-use crate::geometry::{floor_to_i64, rem_euclid_tau, wrap_angle, Pose2, RangeLimits};
+use crate::geometry::{bearing, floor_to_i64, rem_euclid_tau, wrap_angle, Pose2, RangeLimits, BEARING_ERROR};
 
 /// What a scan saw at a point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -39,6 +39,21 @@ pub struct Margins {
 /// Largest window index (in beam spacings) a query asks: within 2^52 an index and its neighbours
 /// are exact in floating point and far from overflowing.
 const WINDOW_LIMIT: f64 = 4.5e15;
+
+/// How far (rad) from a beam or a wrap a bearing from [`bearing`] must lie for its window to be
+/// the one libm's atan2 gives: twice the bound of its error, for the roundings after it.
+const BEARING_GUARD: f64 = 2.0 * BEARING_ERROR;
+
+/// Where a query's bearing falls among a scan's beams.
+enum Placement {
+    /// Out of view, or between beams too close to count.
+    Unknown,
+    /// Too near a beam or a wrap to tell with the bearing given.
+    Near,
+    /// The bearing lies `rel` (rad) past the first beam, between beams `nominal` and
+    /// `nominal + 1`; the window asks beams `lo..=hi` (unwrapped).
+    Window { rel: f64, nominal: i64, lo: i64, hi: i64 },
+}
 
 /// What the beams of a query's window said so far.
 struct Tally {
@@ -167,24 +182,15 @@ impl RangeImage {
         if n == 0 || !rho.is_finite() || rho <= self.limits.min || rho >= self.limits.max {
             return Evidence::Unknown;
         }
-        let bearing = wrap_angle(dy.atan2(dx) - self.pose.theta);
-        let mut rel = rem_euclid_tau(bearing - self.start);
-        let full_turn = self.full_turn;
-        if !full_turn && rel > self.last {
-            // Just before the first beam (rel wrapped near a full turn) is out of view too.
-            return Evidence::Unknown;
-        }
-        if full_turn {
-            rel = rel.min(self.span);
-        }
         let half = margins.angle.max(0.0).min(std::f64::consts::PI);
-        if rel + half >= self.window_limit {
-            // Beams too close together for their indices to count (under 1e-15 rad apart).
-            return Evidence::Unknown;
-        }
-        let nominal = floor_to_i64(rel / self.step);
-        let lo = floor_to_i64((rel - half) / self.step);
-        let hi = floor_to_i64((rel + half) / self.step) + 1;
+        // The fast bearing decides unless the window's edges lie within its error of a beam or a
+        // wrap; there libm's atan2 does, so that every answer is the one atan2 would give.
+        let placed = match self.place(bearing(dx, dy), half, BEARING_GUARD) {
+            Placement::Near => self.place(dy.atan2(dx), half, 0.0),
+            placed => placed,
+        };
+        let Placement::Window { rel, nominal, lo, hi } = placed else { return Evidence::Unknown };
+        let full_turn = self.full_turn;
         let n_i = n as i64;
         let mut tally = Tally { asked: 0, passed: 0, bracket_free: true, open: false, occluded: false };
         // Outward from the point's bearing, which lies between beams `nominal` and `nominal + 1`:
@@ -214,10 +220,14 @@ impl RangeImage {
             }
         };
         let far = rho + margins.free;
+        let returned = blind.returned(n);
+        if let Some(evidence) = self.all_passed(nominal, first, lo, hi, far, returned) {
+            return evidence;
+        }
         // Whether window beam `k` (beam `wrapped` on a full turn) ended at the point; a beam
         // that never returned is not asked, and as a bracket it leaves the point unseen.
         let ask = |tally: &mut Tally, k: i64, wrapped: usize, bracket: bool| match beam_of(k, wrapped) {
-            Some(b) if blind.is_blind(b, n) => {
+            Some(b) if returned.is_some_and(|seen| seen.get(b) == Some(&false)) => {
                 tally.bracket_free &= !bracket;
                 false
             }
@@ -257,6 +267,97 @@ impl RangeImage {
             Evidence::Unknown
         }
     }
+
+    /// Where the bearing `direction` (rad, global) falls among the beams, and the window of
+    /// half-width `half` (rad) around it. [`Placement::Near`] when some decision the window
+    /// rests on (which beams bracket it, where it starts and ends, the wraps of the angle, the
+    /// ends of the field of view) lies within `guard` (rad) of going the other way; `guard` = 0
+    /// never says so.
+    fn place(&self, direction: f64, half: f64, guard: f64) -> Placement {
+        let near = |a: f64, b: f64| guard > 0.0 && (a - b).abs() <= guard;
+        let local = wrap_angle(direction - self.pose.theta);
+        if near(local.abs(), std::f64::consts::PI) {
+            return Placement::Near;
+        }
+        let mut rel = rem_euclid_tau(local - self.start);
+        if near(rel, 0.0) || near(rel, std::f64::consts::TAU) {
+            return Placement::Near;
+        }
+        if !self.full_turn {
+            if near(rel, self.last) {
+                return Placement::Near;
+            }
+            if rel > self.last {
+                // Just before the first beam (rel wrapped near a full turn) is out of view too.
+                return Placement::Unknown;
+            }
+        } else {
+            if near(rel, self.span) {
+                return Placement::Near;
+            }
+            rel = rel.min(self.span);
+        }
+        if near(rel + half, self.window_limit) {
+            return Placement::Near;
+        }
+        if rel + half >= self.window_limit {
+            // Beams too close together for their indices to count (under 1e-15 rad apart).
+            return Placement::Unknown;
+        }
+        let edges = [rel / self.step, (rel - half) / self.step, (rel + half) / self.step];
+        let floors = edges.map(floor_to_i64);
+        if guard > 0.0 {
+            // Each edge's distance to the beams either side of it, in beam spacings.
+            let tolerance = guard / self.step;
+            if edges.iter().zip(&floors).any(|(&e, &f)| e - f as f64 <= tolerance || (f + 1) as f64 - e <= tolerance) {
+                return Placement::Near;
+            }
+        }
+        Placement::Window { rel, nominal: floors[0], lo: floors[1], hi: floors[2] + 1 }
+    }
+
+    /// Free (or Open) when every beam of window `lo..=hi` (the point's bearing lies between
+    /// beams `nominal` and `nominal + 1`, beam `first` the first of them) ended beyond `far` or
+    /// returned nothing, as the beam-by-beam tally would find it: most places a query asks
+    /// about are free, and one pass over the window's ranges tells it at a fraction of the
+    /// cost. None when some beam did not pass, or the window is not plain ranges (it reaches
+    /// beyond the field of view, wraps more than once, or holds a blind beam): the tally decides.
+    /// On a full turn `first` is beam `nominal` wrapped.
+    /// `returned`: per beam whether it has returned, when some are blind.
+    fn all_passed(&self, nominal: i64, first: usize, lo: i64, hi: i64, far: f64, returned: Option<&[bool]>) -> Option<Evidence> {
+        let n = self.ranges.len();
+        let nearest = if self.full_turn { first } else { usize::try_from(nominal).ok().filter(|&k| k < n)? };
+        // The nearest beam is most often the one that hit the point: no pass over the window then.
+        let r = self.ranges[nearest];
+        if r.is_nan() || r <= far {
+            return None;
+        }
+        let (start, len) = if self.full_turn {
+            let len = usize::try_from(hi - lo + 1).ok().filter(|&l| l <= n)?;
+            // `first` is the window's beam `nominal`; its beam `lo` lies `nominal - lo` before.
+            let back = usize::try_from(nominal - lo).ok()?;
+            ((first + n - back % n) % n, len)
+        } else {
+            let start = usize::try_from(lo).ok()?;
+            let end = usize::try_from(hi).ok().filter(|&h| h < n)?;
+            (start, end - start + 1)
+        };
+        let (head, tail) = if start + len <= n { (start..start + len, 0..0) } else { (start..n, 0..start + len - n) };
+        if let Some(seen) = returned {
+            if seen.get(head.clone()).is_none_or(|s| s.contains(&false)) || seen.get(tail.clone()).is_none_or(|s| s.contains(&false)) {
+                return None;
+            }
+        }
+        let (passed_head, open_head) = passes(&self.ranges[head], far);
+        let (passed_tail, open_tail) = passes(&self.ranges[tail], far);
+        (passed_head && passed_tail).then_some(if open_head || open_tail { Evidence::Open } else { Evidence::Free })
+    }
+}
+
+/// Whether every range of `ranges` lies beyond `far` (a NaN does not), and whether any is +∞.
+/// Without short cuts, so that the loop is vectorised.
+fn passes(ranges: &[f64], far: f64) -> (bool, bool) {
+    ranges.iter().fold((true, false), |(passed, open), &r| (passed & (r > far), open | (r == f64::INFINITY)))
 }
 
 #[cfg(test)]
@@ -347,7 +448,9 @@ mod tests {
     /// The query as it was written before it was made cheaper (every beam of the window in
     /// index order, each classified at the query, floor and rem_euclid from the library): the
     /// oracle the query must agree with everywhere.
-    fn reference(ranges: &[f64], pose: Pose2, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool, p: &Point2<f64>, margins: Margins) -> Evidence {
+    /// `blind`: per beam, whether it is not asked (empty: none is blind).
+    #[allow(clippy::too_many_arguments)]
+    fn reference(ranges: &[f64], pose: Pose2, start: f64, step: f64, limits: RangeLimits, no_return_is_free: bool, p: &Point2<f64>, margins: Margins, blind: &[bool]) -> Evidence {
         let (dx, dy) = (p.x - pose.x, p.y - pose.y);
         let rho = dx.hypot(dy);
         let n = ranges.len();
@@ -396,6 +499,10 @@ mod tests {
                 }
             });
             let bracket = k == nominal || k == nominal + 1;
+            if beam.is_some_and(|b| blind.get(b) == Some(&true)) {
+                bracket_free &= !bracket;
+                continue;
+            }
             asked += 1;
             match evidence {
                 Evidence::Occupied => return Evidence::Occupied,
@@ -448,7 +555,77 @@ mod tests {
             let image = RangeImage::new(pose, ranges.clone(), start, step, limits, no_return_is_free);
             for (x, y) in points {
                 let p = Point2::new(x, y);
-                prop_assert_eq!(image.evidence_around(&p, margins), reference(&ranges, pose, start, step, limits, no_return_is_free, &p, margins));
+                prop_assert_eq!(image.evidence_around(&p, margins), reference(&ranges, pose, start, step, limits, no_return_is_free, &p, margins, &[]));
+            }
+        }
+
+        /// Points on the bearings where the answer turns (a beam, the window's edges, the ends
+        /// of the view, the wraps), give or take less than the fast bearing's error: still
+        /// exactly the oracle's answer, which takes libm's atan2.
+        #[test]
+        fn the_query_agrees_with_the_plain_one_at_beam_boundaries(
+            ranges in prop::collection::vec(prop_oneof![
+                4 => 0.05f64..12.0,
+                1 => Just(f64::NAN),
+                2 => Just(f64::INFINITY),
+            ], 1..200),
+            full in any::<bool>(),
+            start in -4.0f64..4.0,
+            pose in (-3.0f64..3.0, -3.0f64..3.0, -20.0f64..20.0),
+            points in prop::collection::vec((0.2f64..15.0, 0usize..400, 0usize..3, -3e-8f64..3e-8), 1..40),
+            margins in (0.0f64..0.5, 0.0f64..0.5, 0.0f64..0.5),
+        ) {
+            let n = ranges.len();
+            let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
+            let pose = Pose2::new(pose.0, pose.1, pose.2);
+            let limits = RangeLimits { min: 0.1, max: 20.0 };
+            let margins = Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 };
+            let image = RangeImage::new(pose, ranges.clone(), start, step, limits, true);
+            for (rho, k, edge, wobble) in points {
+                let k = (k % (n + 2)) as f64 - 1.0;
+                let edge = [0.0, -margins.angle, margins.angle][edge];
+                let direction = pose.theta + start + k * step + edge + wobble;
+                let p = Point2::new(pose.x + rho * direction.cos(), pose.y + rho * direction.sin());
+                prop_assert_eq!(image.evidence_around(&p, margins), reference(&ranges, pose, start, step, limits, true, &p, margins, &[]));
+            }
+        }
+
+        /// As above with blind beams among them (never returned in a watch), in runs as a
+        /// robot's body makes them.
+        #[test]
+        fn the_query_with_blind_beams_agrees_with_the_plain_one(
+            ranges in prop::collection::vec(prop_oneof![
+                6 => 0.05f64..12.0,
+                1 => Just(f64::NAN),
+                2 => Just(f64::INFINITY),
+            ], 1..200),
+            blind_runs in prop::collection::vec((0usize..200, 1usize..20), 0..4),
+            full in any::<bool>(),
+            start in -4.0f64..4.0,
+            pose in (-3.0f64..3.0, -3.0f64..3.0, -20.0f64..20.0),
+            points in prop::collection::vec((-15.0f64..15.0, -15.0f64..15.0), 1..40),
+            margins in (0.0f64..0.5, 0.0f64..0.5, 0.0f64..0.5),
+        ) {
+            let n = ranges.len();
+            let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
+            let pose = Pose2::new(pose.0, pose.1, pose.2);
+            let limits = RangeLimits { min: 0.1, max: 20.0 };
+            let margins = Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 };
+            let mut mask = vec![false; n];
+            for (from, len) in blind_runs {
+                for b in mask.iter_mut().skip(from % n).take(len) {
+                    *b = true;
+                }
+            }
+            let watch: Vec<f64> = mask.iter().map(|&b| if b { f64::NAN } else { 5.0 }).collect();
+            let mut blind = BlindBeams::new(1.0);
+            blind.observe(&watch, limits, 0.0);
+            blind.observe(&watch, limits, 1.0);
+            prop_assert_eq!(blind.count(), mask.iter().filter(|&&b| b).count());
+            let image = RangeImage::new(pose, ranges.clone(), start, step, limits, true);
+            for (x, y) in points {
+                let p = Point2::new(x, y);
+                prop_assert_eq!(image.evidence_seen(&p, margins, &blind), reference(&ranges, pose, start, step, limits, true, &p, margins, &mask));
             }
         }
     }
