@@ -7,8 +7,8 @@ passed to the grid as ``exclude``: their end cells get no "occupied" evidence, b
 cross are still cleared, so a person walking through a corridor leaves free space behind instead
 of a trail of ghost obstacles.
 
-The detector reports each object's beams (those whose returns lie in its box), so the mask needs
-no geometry here.
+The detector reports each object's beams (those whose returns lie in its box, and the rest of
+its body: the scan's short segments reaching into the box), so the mask needs no geometry here.
 """
 
 from __future__ import annotations

@@ -347,8 +347,9 @@ pub struct DynamicObject {
     pub stamp: f64,
     /// The object's points in the global frame.
     pub points: Vec<Point2<f64>>,
-    /// Indices into its scan's ranges of the beams whose returns lie in `bbox`: the returns a
-    /// map must not mark occupied (the object's own and any others of the body in its box).
+    /// Indices into its scan's ranges of the beams whose returns lie in `bbox`, and (default
+    /// mode) those of the scan's segments of at most `max_object_extent` that reach into it: the
+    /// returns a map must not mark occupied (the object's own and the rest of its body).
     pub beams: Vec<usize>,
     /// Their x/y bounds.
     pub bbox: Aabb,
@@ -379,6 +380,23 @@ impl Frame {
     /// The beams whose returns lie in `bbox`, in beam order.
     fn beams_in(&self, bbox: &Aabb) -> Vec<usize> {
         self.points.iter().zip(&self.beams).filter(|(p, _)| bbox.contains(p)).map(|(_, &beam)| beam).collect()
+    }
+
+    /// As [`Frame::beams_in`], with the beams of every segment of the scan that has a return in
+    /// `bbox` and spans at most `max_extent` (m, its box's diagonal): the rest of the body. A
+    /// body moving along its own outline (a cart's side as it drives past) shows free space
+    /// only at its ends, and a map that kept the rest would grow a wall along its way. A
+    /// longer segment is a wall the object stands by, and stays.
+    fn body_beams(&self, bbox: &Aabb, max_extent: f64) -> Vec<usize> {
+        let mut beams = self.beams_in(bbox);
+        for (members, d) in self.members.iter().zip(&self.segments) {
+            if d.bbox.diagonal() <= max_extent && members.iter().any(|&k| bbox.contains(&self.points[k])) {
+                beams.extend(members.iter().map(|&k| self.beams[k]));
+            }
+        }
+        beams.sort_unstable();
+        beams.dedup();
+        beams
     }
 }
 
@@ -514,7 +532,16 @@ impl Detector {
             Mode::Literal => (self.literal(&frame), Vec::new()),
             Mode::Default => self.improved(&frame),
         };
-        let found = found.into_iter().map(|(bbox, points)| Candidate { beams: frame.beams_in(&bbox), bbox, points }).collect();
+        let found = found
+            .into_iter()
+            .map(|(bbox, points)| {
+                let beams = match self.config.mode {
+                    Mode::Literal => frame.beams_in(&bbox),
+                    Mode::Default => frame.body_beams(&bbox, self.config.max_object_extent),
+                };
+                Candidate { beams, bbox, points }
+            })
+            .collect();
         // Kept before the queue is released: the newest scan is among those that decide.
         self.remember(frame);
         self.last_stamp = Some(stamp);
@@ -1106,6 +1133,46 @@ mod tests {
         // The paper's method merges the person into the wall's segment.
         let (literal, _) = recall_and_false(&run("wall-walker", 1, Mode::Literal));
         assert!(literal < 0.5, "literal recall {literal}");
+    }
+
+    /// A cart's long side driving along itself past a still sensor, a wall far behind it: the
+    /// free-space test sees motion only at its leading end (the rest of the side covers places
+    /// the side covered a scan before), but the object's beams are the whole side's, so that a
+    /// map does not grow a wall along the cart's way.
+    #[test]
+    fn a_body_moving_along_its_own_outline_gives_all_its_beams() {
+        let n = 720;
+        let angles: Vec<f64> = (0..n).map(|i| i as f64 * std::f64::consts::TAU / n as f64).collect();
+        let mut detector = Detector::new(DetectorConfig { lag: 0.0, ..DetectorConfig::default() }).expect("config");
+        let (mut side_beams, mut object_beams, mut leading_only) = (0usize, 0usize, 0usize);
+        for k in 0..40 {
+            // 1.2 m of side at y = 2.5 driving +x at 0.5 m/s, scans 0.1 s apart; a wall at y = 6.
+            let x0 = -1.5 + 0.05 * k as f64;
+            let (mut ranges, mut on_side) = (vec![f64::INFINITY; n], Vec::new());
+            for (i, &a) in angles.iter().enumerate() {
+                if a.sin() <= 0.05 {
+                    continue;
+                }
+                let x_side = 2.5 / a.tan();
+                if (x0..=x0 + 1.2).contains(&x_side) {
+                    ranges[i] = 2.5 / a.sin();
+                    on_side.push(i);
+                } else {
+                    ranges[i] = 6.0 / a.sin();
+                }
+            }
+            let input = ScanInput { index: k, stamp: 0.1 * k as f64, ranges: &ranges, angles: &angles, limits: LIMITS };
+            let objects = detector.update(&input, Pose2::default()).expect("valid scan");
+            if k >= 10 {
+                let on_cart: Vec<&DynamicObject> = objects.iter().filter(|o| (o.center.y - 2.5).abs() < 0.3).collect();
+                assert!(!on_cart.is_empty(), "scan {k}: the cart is found");
+                side_beams += on_side.len();
+                object_beams += on_side.iter().filter(|b| on_cart.iter().any(|o| o.beams.contains(b))).count();
+                leading_only += on_cart.iter().map(|o| o.points.len()).sum::<usize>();
+            }
+        }
+        assert!(leading_only < side_beams / 2, "the free-space test sees the leading end: {leading_only} of {side_beams}");
+        assert!(object_beams as f64 >= 0.95 * side_beams as f64, "{object_beams} of the side's {side_beams} beams");
     }
 
     #[test]
