@@ -227,8 +227,9 @@ class DynamicObject:
     #: Track velocity (m/s), once the track has one.
     velocity: tuple[float, float] | None
     #: Indices into its scan's ranges of the beams whose returns lie in ``bbox``, and (default
-    #: mode) those of the scan's segments of at most ``max_object_extent`` that reach into it,
-    #: the rest of the body (int64): the returns a map leaves out.
+    #: mode, objects of the free-space test) those of the scan's segments of at most
+    #: ``max_object_extent`` that reach into it, the rest of the body (int64): the returns a map
+    #: leaves out.
     beams: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property

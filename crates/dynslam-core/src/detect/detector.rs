@@ -348,8 +348,9 @@ pub struct DynamicObject {
     /// The object's points in the global frame.
     pub points: Vec<Point2<f64>>,
     /// Indices into its scan's ranges of the beams whose returns lie in `bbox`, and (default
-    /// mode) those of the scan's segments of at most `max_object_extent` that reach into it: the
-    /// returns a map must not mark occupied (the object's own and the rest of its body).
+    /// mode, objects of the free-space test) those of the scan's segments of at most
+    /// `max_object_extent` that reach into it: the returns a map must not mark occupied (the
+    /// object's own and the rest of its body). A continued track's object is a whole segment.
     pub beams: Vec<usize>,
     /// Their x/y bounds.
     pub bbox: Aabb,

@@ -41,7 +41,8 @@ pub struct Margins {
 const WINDOW_LIMIT: f64 = 4.5e15;
 
 /// How far (rad) from a beam or a wrap a bearing from [`bearing`] must lie for its window to be
-/// the one libm's atan2 gives: twice the bound of its error, for the roundings after it.
+/// the one libm's atan2 gives, at headings and start angles within a turn: twice the bound of
+/// its error, for the roundings after it (see [`RangeImage`]'s `guard` for larger angles).
 const BEARING_GUARD: f64 = 2.0 * BEARING_ERROR;
 
 /// Where a query's bearing falls among a scan's beams.
@@ -109,6 +110,9 @@ pub struct RangeImage {
     full_turn: bool,
     last: f64,
     window_limit: f64,
+    /// How near (rad) to a beam or a wrap the fast bearing hands over to atan2: its error, and
+    /// the roundings of subtracting this scan's heading and start angle (an ulp of each).
+    guard: f64,
 }
 
 impl RangeImage {
@@ -133,7 +137,10 @@ impl RangeImage {
         let span = step * n as f64;
         let full_turn = span >= std::f64::consts::TAU - 1e-9;
         let last = if n > 0 { step * (n - 1) as f64 } else { 0.0 };
-        Self { pose, ranges, start, step, limits, span, full_turn, last, window_limit: step * WINDOW_LIMIT }
+        let guard = BEARING_GUARD + 4.0 * f64::EPSILON * (pose.theta.abs() + start.abs() + std::f64::consts::TAU);
+        // Not finite: every query takes atan2.
+        let guard = if guard.is_finite() { guard } else { f64::INFINITY };
+        Self { pose, ranges, start, step, limits, span, full_turn, last, window_limit: step * WINDOW_LIMIT, guard }
     }
 
     /// The laser pose of the scan.
@@ -185,7 +192,7 @@ impl RangeImage {
         let half = margins.angle.max(0.0).min(std::f64::consts::PI);
         // The fast bearing decides unless the window's edges lie within its error of a beam or a
         // wrap; there libm's atan2 does, so that every answer is the one atan2 would give.
-        let placed = match self.place(bearing(dx, dy), half, BEARING_GUARD) {
+        let placed = match self.place(bearing(dx, dy), half, self.guard) {
             Placement::Near => self.place(dy.atan2(dx), half, 0.0),
             placed => placed,
         };
@@ -590,6 +597,30 @@ mod tests {
             }
         }
 
+        /// The same at headings of many turns, where subtracting the heading rounds to more than
+        /// the fast bearing's error (a heading of 1e9 rad once gave Occupied for Occluded).
+        #[test]
+        fn the_query_agrees_with_the_plain_one_at_huge_headings(
+            theta in prop_oneof![Just(1e9f64), Just(-3.3e8f64), 1e6f64..1e12, -1e12f64..-1e6],
+            start in prop_oneof![Just(-1.0f64), -1e9f64..1e9],
+            points in prop::collection::vec((0.2f64..15.0, 0usize..722, 0usize..3, -3e-7f64..3e-7), 1..60),
+        ) {
+            let n = 720;
+            let step = std::f64::consts::TAU / n as f64;
+            let ranges: Vec<f64> = (0..n).map(|k| [3.0, f64::INFINITY, 1.0][k % 3]).collect();
+            let pose = Pose2::new(0.0, 0.0, theta);
+            let limits = RangeLimits { min: 0.1, max: 20.0 };
+            let margins = Margins { free: 0.1, occupied: 0.05, angle: 0.0 };
+            let image = RangeImage::new(pose, ranges.clone(), start, step, limits, true);
+            for (rho, k, edge, wobble) in points {
+                let edge = [0.0, -0.5 * step, 0.5 * step][edge];
+                // The bearing the beam points along, wrapped first so that the point's place is exact.
+                let direction = wrap_angle(theta + start) + k as f64 * step + edge + wobble;
+                let p = Point2::new(rho * direction.cos(), rho * direction.sin());
+                prop_assert_eq!(image.evidence_around(&p, margins), reference(&ranges, pose, start, step, limits, true, &p, margins, &[]));
+            }
+        }
+
         /// As above with blind beams among them (never returned in a watch), in runs as a
         /// robot's body makes them.
         #[test]
@@ -628,6 +659,20 @@ mod tests {
                 prop_assert_eq!(image.evidence_seen(&p, margins, &blind), reference(&ranges, pose, start, step, limits, true, &p, margins, &mask));
             }
         }
+    }
+
+    /// The case that showed a fixed guard too narrow at a heading of 1e9 rad (Occupied where
+    /// the oracle says Occluded).
+    #[test]
+    fn a_huge_heading_takes_the_rounding_of_its_subtraction_into_account() {
+        let n = 720;
+        let ranges: Vec<f64> = (0..n).map(|k| [3.0, f64::INFINITY, 1.0][k % 3]).collect();
+        let (pose, start, step) = (Pose2::new(0.0, 0.0, 1e9), -1.0, std::f64::consts::TAU / n as f64);
+        let limits = RangeLimits { min: 0.1, max: 20.0 };
+        let margins = Margins { free: 0.1, occupied: 0.05, angle: 0.0 };
+        let image = RangeImage::new(pose, ranges.clone(), start, step, limits, true);
+        let p = Point2::new(2.7467044866704753, -1.206488484364555);
+        assert_eq!(image.evidence_around(&p, margins), reference(&ranges, pose, start, step, limits, true, &p, margins, &[]));
     }
 
     #[test]
