@@ -534,6 +534,14 @@ mod tests {
         }
     }
 
+    /// What the oracle proptests share: a full turn of `n` beams or a partial field at 0.03 rad,
+    /// limits 0.1-20 m, and margins whose occupied tolerance is no wider than the free one.
+    fn oracle_case(n: usize, full: bool, pose: (f64, f64, f64), margins: (f64, f64, f64)) -> (f64, Pose2, RangeLimits, Margins) {
+        let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
+        let limits = RangeLimits { min: 0.1, max: 20.0 };
+        (step, Pose2::new(pose.0, pose.1, pose.2), limits, Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 })
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(256))]
         /// Random scans (full turns and partial fields, invalid and missing returns, any
@@ -555,10 +563,7 @@ mod tests {
             margins in (0.0f64..0.5, 0.0f64..0.5, 0.0f64..0.5),
         ) {
             let n = ranges.len();
-            let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
-            let pose = Pose2::new(pose.0, pose.1, pose.2);
-            let limits = RangeLimits { min: 0.1, max: 20.0 };
-            let margins = Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 };
+            let (step, pose, limits, margins) = oracle_case(n, full, pose, margins);
             let image = RangeImage::new(pose, ranges.clone(), start, step, limits, no_return_is_free);
             for (x, y) in points {
                 let p = Point2::new(x, y);
@@ -583,10 +588,7 @@ mod tests {
             margins in (0.0f64..0.5, 0.0f64..0.5, 0.0f64..0.5),
         ) {
             let n = ranges.len();
-            let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
-            let pose = Pose2::new(pose.0, pose.1, pose.2);
-            let limits = RangeLimits { min: 0.1, max: 20.0 };
-            let margins = Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 };
+            let (step, pose, limits, margins) = oracle_case(n, full, pose, margins);
             let image = RangeImage::new(pose, ranges.clone(), start, step, limits, true);
             for (rho, k, edge, wobble) in points {
                 let k = (k % (n + 2)) as f64 - 1.0;
@@ -638,10 +640,7 @@ mod tests {
             margins in (0.0f64..0.5, 0.0f64..0.5, 0.0f64..0.5),
         ) {
             let n = ranges.len();
-            let step = if full { std::f64::consts::TAU / n as f64 } else { 0.03 };
-            let pose = Pose2::new(pose.0, pose.1, pose.2);
-            let limits = RangeLimits { min: 0.1, max: 20.0 };
-            let margins = Margins { free: margins.0, occupied: margins.1.min(margins.0), angle: margins.2 };
+            let (step, pose, limits, margins) = oracle_case(n, full, pose, margins);
             let mut mask = vec![false; n];
             for (from, len) in blind_runs {
                 for b in mask.iter_mut().skip(from % n).take(len) {
